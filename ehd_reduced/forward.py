@@ -1,0 +1,555 @@
+"""Forward problem: the pressure ODE g^3 (g + 4 bb) p' + 12 (g + bb) = 0 with
+g = 1 + a xi p and p(1/kappa) = p0_bar, integrated from the outlet to the inlet.
+
+Methods (``method=``):
+
+``"chebyshev"``
+    Spectral collocation on Chebyshev-Lobatto points with Newton's method; the
+    number of points doubles until the Chebyshev coefficients of p fall below
+    the tolerance, and an interval that does not resolve at ``n_max`` points is
+    split in two (solved outlet side first). Optional ``breakpoints`` (interior
+    x where the input has a kink or step) start new intervals there. Exponential
+    convergence for smooth (number or callable) inputs.
+``"hermite-simpson"``
+    Fourth-order Hermite-Simpson (Lobatto IIIA) collocation on a grid with
+    Newton's method and a banded (bidiagonal) Jacobian. The grid is the samples'
+    grid, each interval split into ``refine`` parts; ``refine`` doubles until
+    the Richardson estimate of the error is below the tolerance. Sampled inputs
+    are smooth inside each interval (pchip or linear), so steps and kinks at the
+    samples do not reduce the order. Handles grids of 10^6 points.
+``"fd-newton"``
+    The paper's scheme (its appendix): ``n`` uniform nodes, second-order central
+    differences, a second-order forward difference at the inlet, the outlet
+    condition at the last node, residual g^3 (g + 4 bb) Dp + 12 (g + bb),
+    Newton-Raphson to ``tol`` on max|R|. Kept as the baseline.
+``"ivp"``
+    scipy.integrate.solve_ivp (DOP853) from outlet to inlet; an independent check.
+``"auto"``
+    ``"chebyshev"`` for numbers and callables, ``"hermite-simpson"`` for samples;
+    if the first fails to converge, ``"ivp"`` is tried.
+
+The result is a frozen :class:`ForwardResult`.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicHermiteSpline
+from scipy.linalg import solve_banded
+
+from . import _cheb as cheb
+from . import _validate as v
+from . import model
+from ._coef import Coefficient, coefficient
+from .errors import ChannelClosedError, ConvergenceError
+
+METHODS = ("auto", "chebyshev", "hermite-simpson", "fd-newton", "ivp")
+_G_CLOSED = 1e-9  # gap below which the channel counts as closed
+
+
+@dataclass(frozen=True)
+class ForwardResult:
+    """Solution of the forward problem on the grid ``x``.
+
+    Arrays (all on ``x``, dimensionless): ``p`` pressure, ``dpdx``, ``h``
+    deflection (h = -xi p, positive downward, units of phi0 L), ``gap``
+    = 1 - phi0 h / gamma, ``shear_bottom`` = dv_x/dy at y = 0, ``xi``,
+    ``b_over_H``. Scalars: the dimensionless groups, ``pressure_drop``
+    p(-1/kappa) - p(1/kappa). Diagnostics: ``method`` (the one that produced
+    the answer), ``success``, ``status`` (0 converged), ``message``,
+    ``n_nodes`` (collocation nodes used), ``newton_iterations``,
+    ``error_estimate`` (estimated max abs error in p), ``wall_time_s``.
+    """
+
+    x: np.ndarray
+    p: np.ndarray
+    dpdx: np.ndarray
+    h: np.ndarray
+    gap: np.ndarray
+    shear_bottom: np.ndarray
+    xi: np.ndarray
+    b_over_H: np.ndarray
+    gamma: float
+    kappa: float
+    phi0: float
+    p0_bar: float
+    method: str
+    success: bool
+    status: int
+    message: str
+    n_nodes: int
+    newton_iterations: int
+    error_estimate: float
+    wall_time_s: float
+    pressure_at: Callable = field(repr=False, compare=False)
+    xi_at: Callable = field(repr=False, compare=False)
+    b_over_H_at: Callable = field(repr=False, compare=False)
+
+    @property
+    def pressure_drop(self) -> float:
+        """p(-1/kappa) - p(1/kappa) (units of the pressure scale)."""
+        return float(self.pressure_at(np.array([-1.0 / self.kappa]))[0] - self.p0_bar)
+
+    @property
+    def a(self) -> float:
+        return self.phi0 / self.gamma
+
+    def gap_at(self, x) -> np.ndarray:
+        """The gap anywhere in the domain (interpolated to the solver's accuracy)."""
+        x = np.asarray(x, dtype=float)
+        return model.gap(self.pressure_at(x), self.xi_at(x), self.a)
+
+
+def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="auto",
+          interp="pchip", rtol=1e-11, **options) -> ForwardResult:
+    """Solve the forward problem for the pressure p(x).
+
+    Parameters
+    ----------
+    xi : number, callable of x, or samples on ``x``
+        Layer thickness over its maximum, Delta / max Delta; > 0.
+    b_over_H : number, callable of x, or samples on ``x``
+        Navier slip length over the channel height, b / H; >= 0 (0 = no slip).
+    gamma, kappa, phi0 : float
+        H / L, x_c / L and the deflection scale (all > 0).
+    p0_bar : float
+        Dimensionless outlet pressure (may be negative: suction).
+    x : array, optional
+        Output grid (strictly increasing, from -1/kappa to 1/kappa); required
+        when ``xi`` or ``b_over_H`` are samples (they are given on it). Default:
+        1001 uniform points.
+    method : str
+        One of ``"auto"``, ``"chebyshev"``, ``"hermite-simpson"``,
+        ``"fd-newton"``, ``"ivp"`` (see the module docstring).
+    interp : str
+        How samples are interpolated: ``"pchip"`` or ``"linear"``.
+    rtol : float
+        Target error relative to max |p| (auto, chebyshev, hermite-simpson, ivp).
+    **options
+        chebyshev: ``n`` (fixed size, no adaptivity), ``n_max`` (default 513),
+        ``breakpoints``; hermite-simpson: ``n`` (grid for non-sampled inputs,
+        default 1001), ``refine`` (fixed), ``max_points`` (default 4e6);
+        fd-newton: ``n`` (default 1001), ``tol`` (default 1e-10), ``max_iter``.
+
+    Returns
+    -------
+    ForwardResult
+
+    Raises
+    ------
+    ValueError
+        A parameter out of range (the message names it and the range).
+    ChannelClosedError
+        The gap reaches zero: the layer closes the channel (says where).
+    ConvergenceError
+        No method converged (says which and why).
+    """
+    t0 = time.perf_counter()
+    gamma = v.positive("gamma", gamma)
+    kappa = v.positive("kappa", kappa)
+    phi0 = v.positive("phi0", phi0)
+    p0_bar = v.finite("p0_bar", p0_bar)
+    rtol = v.in_range("rtol", rtol, 1e-15, 1e-2)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}; got {method!r}")
+    lo, hi = -1.0 / kappa, 1.0 / kappa
+    sampled = any(np.ndim(c) > 0 and not callable(c) for c in (xi, b_over_H))
+    if x is None:
+        if sampled:
+            raise ValueError("x is required when xi or b_over_H are given as samples")
+        xg = np.linspace(lo, hi, 1001)
+    else:
+        xg = v.grid("x", x, lo=lo, hi=hi)
+    xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
+    bb_c = coefficient("b_over_H", b_over_H, lo=lo, hi=hi, x=xg, interp=interp, allow_zero=True)
+    a = phi0 / gamma
+    g_out = 1.0 + a * float(xi_c(np.array([hi]))[0]) * p0_bar
+    if g_out <= _G_CLOSED:
+        raise ChannelClosedError(hi, f"at the outlet 1 + a xi p0_bar = {g_out:.3g} with p0_bar = {p0_bar:g}")
+    prob = _Problem(lo, hi, a, p0_bar, xi_c, bb_c, rtol)
+
+    chosen = method
+    if method == "auto":
+        chosen = "hermite-simpson"
+    runners = {"chebyshev": _solve_chebyshev, "hermite-simpson": _solve_hs,
+               "fd-newton": _solve_fd, "ivp": _solve_ivp}
+    try:
+        sol = runners[chosen](prob, xg, **options) if chosen == "hermite-simpson" else runners[chosen](prob, **options)
+    except _NotConverged as exc:
+        if method != "auto":
+            _raise_failure(prob, chosen, exc)
+        first = f"{chosen}: {exc}"
+        try:
+            sol = _solve_ivp(prob)
+            chosen = "ivp"
+            sol.message = f"{first}; fell back to ivp: {sol.message}"
+        except _NotConverged as exc2:
+            _raise_failure(prob, "ivp", exc2, first)
+    return _result(prob, xg, sol, chosen, gamma, kappa, phi0, time.perf_counter() - t0)
+
+
+def _unknown_options(method, options, allowed):
+    extra = set(options) - set(allowed)
+    if extra:
+        raise ValueError(f"unknown option(s) for method {method!r}: {sorted(extra)}; allowed: {sorted(allowed)}")
+
+
+@dataclass
+class _Problem:
+    lo: float
+    hi: float
+    a: float
+    p0_bar: float
+    xi: Coefficient
+    bb: Coefficient
+    rtol: float
+
+    def f(self, x, p, XI=None, BB=None):
+        XI = self.xi(x) if XI is None else XI
+        BB = self.bb(x) if BB is None else BB
+        return model.rhs(p, XI, BB, self.a)
+
+    def guess(self, x):
+        return model.frozen_guess(x, self.xi(x), self.bb(x), a=self.a, p0_bar=self.p0_bar, x_out=self.hi)
+
+
+@dataclass
+class _Solution:
+    p_at: Callable
+    n_nodes: int
+    iterations: int
+    error_estimate: float
+    message: str
+    at_output: np.ndarray | None = None  # values at the output grid, when the solver has them exactly
+
+
+class _NotConverged(Exception):
+    def __init__(self, msg, x=None):
+        super().__init__(msg)
+        self.x = x
+
+
+def _raise_failure(prob, method, exc, earlier=""):
+    """Turn a failure into ChannelClosedError when the gap closes, else ConvergenceError."""
+    xc = _closure_point(prob)
+    if xc is not None:
+        raise ChannelClosedError(xc, f"found by integrating from the outlet after {method} failed") from None
+    where = f" near x = {exc.x:.6g}" if exc.x is not None else ""
+    pre = f"{earlier}; " if earlier else ""
+    raise ConvergenceError(f"{pre}{method} did not converge{where}: {exc}") from None
+
+
+def _closure_point(prob):
+    """Integrate from the outlet; return x where the gap falls to ~0, or None."""
+    def fun(x, p):
+        return prob.f(np.array([x]), p)
+
+    def closing(x, p):
+        return float(model.gap(p[0], prob.xi(np.array([x]))[0], prob.a)) - 1e-6
+    closing.terminal = True
+    try:
+        s = solve_ivp(fun, (prob.hi, prob.lo), [prob.p0_bar], method="LSODA", rtol=1e-8, atol=1e-10,
+                      events=closing)
+    except Exception:
+        return None
+    if s.t_events and len(s.t_events[0]):
+        return float(s.t_events[0][0])
+    return None
+
+
+# ---------------------------------------------------------------- Chebyshev
+def _newton_dense(prob, X, XI, BB, D, p, pb, max_iter=60):
+    n = X.size
+    scale = max(1.0, np.abs(p).max())
+    last = np.inf
+    for it in range(1, max_iter + 1):
+        f = model.rhs(p, XI, BB, prob.a)
+        R = D @ p - f
+        R[-1] = p[-1] - pb
+        J = D - np.diag(model.drhs_dp(p, XI, BB, prob.a))
+        J[-1, :] = 0.0
+        J[-1, -1] = 1.0
+        try:
+            dp = np.linalg.solve(J, -R)
+        except np.linalg.LinAlgError:
+            raise _NotConverged("singular Newton matrix", X[int(np.argmax(np.abs(R)))]) from None
+        step = 1.0
+        while True:
+            trial = p + step * dp
+            if np.all(model.gap(trial, XI, prob.a) > _G_CLOSED) and np.all(np.isfinite(trial)):
+                break
+            step *= 0.5
+            if step < 1e-8:
+                raise _NotConverged("Newton step cannot keep the gap positive",
+                                    X[int(np.argmin(model.gap(p, XI, prob.a)))])
+        p = trial
+        size = np.abs(step * dp).max()
+        scale = max(1.0, np.abs(p).max())
+        if size <= 1e-14 * scale * n or (step == 1.0 and size <= 1e-12 * scale and size >= 0.5 * last):
+            return p, it
+        last = size
+    raise _NotConverged(f"Newton stalled after {max_iter} iterations (last step {size:.2e})",
+                        X[int(np.argmax(np.abs(dp)))])
+
+
+def _cheb_piece(prob, xa, xb, pb, n_fixed, n_max, depth, pieces, counters):
+    n = n_fixed or 33
+    X = cheb.points(n, xa, xb)
+    p = prob.guess(X) + (pb - prob.guess(np.array([xb]))[0])
+    while True:
+        X = cheb.points(n, xa, xb)
+        XI, BB = prob.xi(X), prob.bb(X)
+        p, it = _newton_dense(prob, X, XI, BB, cheb.diffmat(n, xa, xb), p, pb)
+        counters["it"] += it
+        tl = cheb.tail(p)
+        if n_fixed or tl < 0.1 * prob.rtol:
+            counters["n"] += n
+            counters["tail"] = max(counters["tail"], tl * np.abs(p).max())
+            pieces.append((xa, xb, p))
+            return p[0]
+        if 2 * n - 1 > n_max:
+            break
+        p = cheb.interp(p, xa, xb, cheb.points(2 * n - 1, xa, xb))
+        n = 2 * n - 1
+    if depth >= 14:
+        raise _NotConverged(f"not resolved with {n} points on an interval of width {xb - xa:.3g}", 0.5 * (xa + xb))
+    xm = 0.5 * (xa + xb)
+    pm = _cheb_piece(prob, xm, xb, pb, n_fixed, n_max, depth + 1, pieces, counters)
+    return _cheb_piece(prob, xa, xm, pm, n_fixed, n_max, depth + 1, pieces, counters)
+
+
+def _solve_chebyshev(prob, n=None, n_max=513, breakpoints=()):
+    if n is not None:
+        n = v.integer("n", n, 3, 4097)
+    n_max = v.integer("n_max", n_max, 9, 4097)
+    bps = sorted(float(b) for b in breakpoints)
+    for b in bps:
+        if not prob.lo < b < prob.hi:
+            raise ValueError(f"breakpoints must lie inside ({prob.lo:g}, {prob.hi:g}); got {b!r}")
+    edges = [prob.lo, *bps, prob.hi]
+    pieces, counters = [], {"it": 0, "n": 0, "tail": 0.0}
+    pb = prob.p0_bar
+    for xa, xb in reversed(list(zip(edges[:-1], edges[1:]))):
+        pb = _cheb_piece(prob, xa, xb, pb, n, n_max, 0, pieces, counters)
+    pieces.sort(key=lambda t: t[0])
+    starts = np.array([pc[0] for pc in pieces])
+
+    def p_at(x):
+        x = np.asarray(x, dtype=float)
+        out = np.empty_like(x)
+        k = np.clip(np.searchsorted(starts, x, side="right") - 1, 0, len(pieces) - 1)
+        for j in np.unique(k):
+            m = k == j
+            xa, xb, vals = pieces[j]
+            out[m] = cheb.interp(vals, xa, xb, x[m])
+        return out
+
+    msg = f"converged: {len(pieces)} interval(s), {counters['n']} Chebyshev points"
+    return _Solution(p_at, counters["n"], counters["it"], max(counters["tail"], 1e-16), msg)
+
+
+# ---------------------------------------------------------- Hermite-Simpson
+def _hs_newton(prob, X, p, max_iter=60):
+    XL, XR = X[:-1], X[1:]
+    h = XR - XL
+    XM = 0.5 * (XL + XR)
+    XI, BB = prob.xi(X), prob.bb(X)
+    XIM, BBM = prob.xi(XM), prob.bb(XM)
+    a = prob.a
+    n = X.size
+    last = np.inf
+    ab = np.zeros((2, n))
+    ab[1, -1] = 1.0
+    R = np.empty(n)
+    for it in range(1, max_iter + 1):
+        f, df = model.rhs_and_derivative(p, XI, BB, a)
+        pl, pr, fl, fr, dfl, dfr = p[:-1], p[1:], f[:-1], f[1:], df[:-1], df[1:]
+        pm = 0.5 * (pl + pr) + h / 8.0 * (fl - fr)
+        gm = model.gap(pm, XIM, a)
+        if gm.min() <= _G_CLOSED:
+            raise _NotConverged("midpoint gap not positive", XM[int(np.argmin(gm))])
+        fm, dfm = model.rhs_and_derivative(pm, XIM, BBM, a)
+        R[:-1] = pr - pl - h / 6.0 * (fl + 4.0 * fm + fr)
+        R[-1] = p[-1] - prob.p0_bar
+        ab[1, :-1] = -1.0 - h / 6.0 * (dfl + 4.0 * dfm * (0.5 + h / 8.0 * dfl))
+        ab[0, 1:] = 1.0 - h / 6.0 * (4.0 * dfm * (0.5 - h / 8.0 * dfr) + dfr)
+        dp = solve_banded((0, 1), ab, -R, check_finite=False)
+        step = 1.0
+        while True:
+            trial = p + step * dp
+            gt = model.gap(trial, XI, a)
+            if gt.min() > _G_CLOSED and np.isfinite(trial).all():
+                break
+            step *= 0.5
+            if step < 1e-8:
+                raise _NotConverged("Newton step cannot keep the gap positive",
+                                    X[int(np.argmin(model.gap(p, XI, a)))])
+        p = trial
+        size = np.abs(step * dp).max()
+        scale = max(1.0, np.abs(p).max())
+        # quadratic convergence: a step of 1e-7 leaves an error of order 1e-14
+        if size <= 1e-14 * scale or (step == 1.0 and size <= 1e-7 * scale and size <= 1e-3 * last):
+            return p, it
+        last = size
+    raise _NotConverged(f"Newton stalled after {max_iter} iterations", X[int(np.argmax(np.abs(dp)))])
+
+
+def _subdivide(xb, r):
+    if r == 1:
+        return xb
+    t = np.arange(r) / r
+    inner = (xb[:-1, None] + (xb[1:] - xb[:-1])[:, None] * t).ravel()
+    return np.append(inner, xb[-1])
+
+
+def _coarsen(xb):
+    """Every other node of xb, keeping both ends."""
+    idx = np.arange(0, xb.size, 2)
+    if idx[-1] != xb.size - 1:
+        idx = np.append(idx, xb.size - 1)
+    return idx
+
+
+def _solve_hs(prob, xg, refine=None, max_points=4_000_000):
+    """Hermite-Simpson on the output grid (refined by ``refine``), with a Richardson
+    error estimate against the grid of every other node, refining the output grid's
+    intervals by 2 until the estimate meets the tolerance. The answer is read at the
+    output nodes themselves, so no interpolation error enters it."""
+    max_points = v.integer("max_points", max_points, 10)
+    iters = 0
+
+    def run(X, guess):
+        nonlocal iters
+        p, it = _hs_newton(prob, X, guess)
+        iters += it
+        return p
+
+    def hermite(X, p):
+        return CubicHermiteSpline(X, p, prob.f(X, p))
+
+    if refine is not None:
+        r = v.integer("refine", refine, 1)
+        X = _subdivide(xg, r)
+        p = run(X, prob.guess(X))
+        est = np.nan
+        msg = f"converged on {X.size} points (refine = {r}, no error estimate)"
+    else:
+        if xg.size >= 5:
+            Xc = xg[_coarsen(xg)]
+            pc = run(Xc, prob.guess(Xc))
+            r, X = 1, xg
+            p = run(X, hermite(Xc, pc)(X))
+        else:
+            Xc, r = xg, 2
+            pc = run(Xc, prob.guess(Xc))
+            X = _subdivide(xg, 2)
+            p = run(X, hermite(Xc, pc)(X))
+        while True:
+            est = float(np.abs(p[_coarsen(X)] - pc).max()) / 15.0 if Xc.size != X.size else np.inf
+            if est <= prob.rtol * max(1.0, np.abs(p).max()):
+                break
+            if 2 * r * (xg.size - 1) + 1 > max_points:
+                raise _NotConverged(f"error estimate {est:.2e} above tolerance on the largest grid "
+                                    f"({X.size} points; max_points = {max_points})", None)
+            Xc, pc = X, p
+            r *= 2
+            X = _subdivide(xg, r)
+            p = run(X, hermite(Xc, pc)(X))
+        msg = f"converged on {X.size} points (output grid x {r}), Richardson error estimate {est:.2e}"
+    spline = hermite(X, p)
+    exact = p[::r] if X.size == r * (xg.size - 1) + 1 else None
+    return _Solution(spline, X.size, iters, est, msg, exact)
+
+
+# ------------------------------------------------------------- FD-Newton
+def _solve_fd(prob, n=1001, tol=1e-10, max_iter=100):
+    n = v.integer("n", n, 4)
+    tol = v.positive("tol", tol)
+    X = np.linspace(prob.lo, prob.hi, n)
+    hstep = X[1] - X[0]
+    XI, BB = prob.xi(X), prob.bb(X)
+    a = prob.a
+    p = prob.guess(X)
+    for it in range(1, max_iter + 1):
+        g = model.gap(p, XI, a)
+        Dp = np.empty(n)
+        Dp[0] = (-3.0 * p[0] + 4.0 * p[1] - p[2]) / (2.0 * hstep)
+        Dp[1:-1] = (p[2:] - p[:-2]) / (2.0 * hstep)
+        A = g**3 * (g + 4.0 * BB)
+        R = A * Dp + 12.0 * (g + BB)
+        R[-1] = p[-1] - prob.p0_bar
+        size = np.abs(R) / (np.abs(A * Dp) + 12.0 * np.abs(g + BB))
+        size[-1] = abs(R[-1]) / max(1.0, abs(prob.p0_bar))
+        if size.max() < tol:
+            break
+        dA = (4.0 * g**3 + 12.0 * BB * g**2) * a * XI
+        diag = dA * Dp + 12.0 * a * XI
+        # banded storage, (l, u) = (1, 2): ab[u + i - j, j] = J[i, j]
+        ab = np.zeros((4, n))
+        ab[2, :] = diag
+        ab[2, 0] += A[0] * (-3.0 / (2.0 * hstep))
+        ab[1, 1] = A[0] * (4.0 / (2.0 * hstep))  # J[0, 1]
+        ab[0, 2] = A[0] * (-1.0 / (2.0 * hstep))  # J[0, 2]
+        ab[1, 2:] = A[1:-1] / (2.0 * hstep)  # J[i, i+1], i = 1..n-2
+        ab[3, :-2] = -A[1:-1] / (2.0 * hstep)  # J[i, i-1], i = 1..n-2
+        ab[2, -1] = 1.0
+        ab[3, -2] = 0.0
+        dp = solve_banded((1, 2), ab, -R, check_finite=False)
+        step = 1.0
+        while not np.all(model.gap(p + step * dp, XI, a) > _G_CLOSED):
+            step *= 0.5
+            if step < 1e-8:
+                raise _NotConverged("Newton step cannot keep the gap positive", X[int(np.argmin(g))])
+        p = p + step * dp
+    else:
+        raise _NotConverged(f"relative residual {size.max():.2e} > tol = {tol:g} after {max_iter} Newton iterations",
+                            X[int(np.argmax(size))])
+    f = prob.f(X, p)
+    return _Solution(CubicHermiteSpline(X, p, f), n, it - 1, np.nan,
+                     f"converged: relative residual {size.max():.2e} after {it - 1} Newton iterations on {n} nodes")
+
+
+# ------------------------------------------------------------------ IVP
+def _solve_ivp(prob, integrator="DOP853"):
+    def fun(x, p):
+        return prob.f(np.array([x]), p)
+
+    def closing(x, p):
+        return float(model.gap(p[0], prob.xi(np.array([x]))[0], prob.a)) - 1e-6
+    closing.terminal = True
+    tol = prob.rtol
+    s = solve_ivp(fun, (prob.hi, prob.lo), [prob.p0_bar], method=integrator, rtol=tol,
+                  atol=tol * max(1.0, abs(prob.p0_bar)), dense_output=True, events=closing)
+    if s.status == 1:
+        raise _NotConverged("gap reached zero", float(s.t_events[0][0]))
+    if not s.success:
+        raise _NotConverged(s.message, float(s.t[-1]))
+
+    def p_at(x):
+        x = np.asarray(x, dtype=float)
+        return s.sol(x)[0]
+    return _Solution(p_at, s.t.size, 0, np.nan, f"{integrator}: {s.message} ({s.nfev} evaluations)")
+
+
+def _result(prob, xg, sol, method, gamma, kappa, phi0, wall):
+    p = np.asarray(sol.p_at(xg) if sol.at_output is None else sol.at_output, dtype=float)
+    XI, BB = prob.xi(xg), prob.bb(xg)
+    g = model.gap(p, XI, prob.a)
+    bad = ~np.isfinite(p)
+    if np.any(bad):
+        raise ConvergenceError(f"{method} produced a non-finite pressure at x = {xg[np.flatnonzero(bad)[0]]:.6g}")
+    if np.any(g <= _G_CLOSED):
+        raise ChannelClosedError(float(xg[int(np.argmin(g))]), f"{method} solution has gap {g.min():.3g}")
+    dpdx = model.dpdx_of_gap(g, BB)
+    arrays = dict(x=xg.copy(), p=p, dpdx=dpdx, h=-XI * p, gap=g, shear_bottom=model.bottom_shear(g, BB),
+                  xi=XI, b_over_H=BB)
+    for arr in arrays.values():
+        arr.setflags(write=False)
+    return ForwardResult(**arrays, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=prob.p0_bar, method=method,
+                         success=True, status=0, message=sol.message, n_nodes=sol.n_nodes,
+                         newton_iterations=sol.iterations, error_estimate=float(sol.error_estimate),
+                         wall_time_s=wall, pressure_at=sol.p_at, xi_at=prob.xi, b_over_H_at=prob.bb)

@@ -1,0 +1,303 @@
+"""Inverse problems A, B and C (paper section III.C), derived from the flux
+condition p' g^3 (g + 4 bb) + 12 (g + bb) = 0 and the Winkler relation
+p = (g - 1) / (a xi), a = phi0 / gamma (see :mod:`ehd_reduced.model`).
+
+A: slip for a target gap, layer given. With p = (g - 1)/(a xi) known and
+   t = g^3 p', the flux condition is linear in bb:
+       bb = -(g / 4) (12 + t) / (3 + t),
+   so bb >= 0 needs -12 <= t < -3; p0_bar = (g_out - 1) / (a xi_out).
+B: layer for a target gap, slip given. The flux condition fixes p' from the
+   target alone, so p is a quadrature,
+       p(x) = p0_bar + int_x^{1/kappa} 12 (g + bb) / (g^3 (g + 4 bb)) dx',
+   with xi(1/kappa) = 1, i.e. p0_bar = (g_out - 1) / a, and then
+   xi = (g - 1) / (a p).
+C: slip for a target bottom shear tau with the gap known. The bottom shear is
+   tau = 6 / (g (g + 4 bb)), so
+       bb = (g / 4) (6 / (g^2 tau) - 1),
+   and bb >= 0 needs tau <= 6 / g^2. (The paper's printed formula for C has
+   the bracket inverted; this one returns bb = 0 for the no-slip shear 6/g^2.)
+
+Regularisation, as in the paper: a negative xi or bb is shifted up by its most
+negative value (xi additionally by a floor, since a layer needs a positive
+thickness); xi is scaled to a maximum of 1 with beta and phi0 scaled by the
+same factor (exact: a xi is unchanged); slip above ``b_cap`` H is scaled down
+to ``b_cap``. Each step that fires is listed in ``regularisation``; with
+``regularize=False`` a target that needs an unphysical input raises
+:class:`InfeasibleTargetError` saying where.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.interpolate import make_interp_spline
+
+from . import _cheb as cheb
+from . import _validate as v
+from . import model
+from ._coef import coefficient
+from .errors import InfeasibleTargetError
+from .forward import ForwardResult, solve
+
+__all__ = ["inverse_a", "inverse_b", "inverse_c", "DesignResult", "SlipDesign"]
+
+_FINE = 8001  # grid on which minima/maxima of designed functions are located
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """A designed system and its verification by a forward solve.
+
+    ``x``: grid; ``xi``, ``b_over_H``: the design (or the given input) on it;
+    ``gap_target``; ``gap``: the gap that the forward solve of the design
+    gives; ``target_error``: max |gap - gap_target|; ``beta``, ``phi0``
+    (after any rescaling), ``p0_bar``, ``gamma``, ``kappa``;
+    ``regularisation``: tuple of the steps that fired (empty when the target
+    is met exactly); ``forward``: the verifying :class:`ForwardResult`;
+    ``xi_at`` and ``b_over_H_at``: the design as callables of x.
+    """
+
+    problem: str
+    x: np.ndarray
+    xi: np.ndarray
+    b_over_H: np.ndarray
+    gap_target: np.ndarray
+    gap: np.ndarray
+    target_error: float
+    gamma: float
+    kappa: float
+    beta: float | None
+    phi0: float
+    p0_bar: float
+    regularisation: tuple
+    forward: ForwardResult = field(repr=False)
+    xi_at: Callable = field(repr=False, compare=False)
+    b_over_H_at: Callable = field(repr=False, compare=False)
+
+    @property
+    def regularised(self) -> bool:
+        return bool(self.regularisation)
+
+
+@dataclass(frozen=True)
+class SlipDesign:
+    """Result of inverse problem C: slip for a target bottom shear."""
+
+    x: np.ndarray
+    b_over_H: np.ndarray
+    shear_target: np.ndarray
+    shear: np.ndarray
+    regularisation: tuple
+    b_over_H_at: Callable = field(repr=False, compare=False)
+
+
+def _grid(x, kappa):
+    lo, hi = -1.0 / kappa, 1.0 / kappa
+    if x is None:
+        return np.linspace(lo, hi, 1001)
+    return v.grid("x", x, lo=lo, hi=hi)
+
+
+_SPLINE_POINTS = 4001
+
+
+def _fast(fn, lo, hi):
+    """A quintic spline through ``fn`` on a fine uniform grid: the designed function as a
+    cheap callable (evaluation O(1) per point; error of order h^6, about 1e-13 for the
+    paper's cases, checked by the round-trip tests)."""
+    xs = np.linspace(lo, hi, _SPLINE_POINTS)
+    spl = make_interp_spline(xs, fn(xs), k=5)
+
+    def out(z):
+        return spl(np.clip(np.asarray(z, dtype=float), lo, hi))
+    return out
+
+
+def _extremum(fn, lo, hi, x):
+    xs = np.union1d(np.linspace(lo, hi, _FINE), x)
+    vals = fn(xs)
+    i, j = int(np.argmin(vals)), int(np.argmax(vals))
+    return float(vals[i]), float(xs[i]), float(vals[j]), float(xs[j])
+
+
+def _regularise_slip(bb_fn, lo, hi, x, b_cap, regularize, problem):
+    steps = []
+    bmin, xmin, bmax, xmax = _extremum(bb_fn, lo, hi, x)
+    shift = 0.0
+    if bmin < 0.0:
+        if not regularize:
+            raise InfeasibleTargetError(f"needs negative slip (b/H = {bmin:.4g}) in inverse {problem}", xmin)
+        shift = -bmin
+        steps.append(f"shift: slip raised by {shift:.6g} H (most negative b/H = {bmin:.6g} at x = {xmin:.6g})")
+        bmax += shift
+    scale = 1.0
+    if bmax > b_cap:
+        if not regularize:
+            raise InfeasibleTargetError(f"needs slip b/H = {bmax:.4g} > b_cap = {b_cap:g} in inverse {problem}", xmax)
+        scale = b_cap / bmax
+        steps.append(f"cap: slip scaled by {scale:.6g} so that max b/H = {b_cap:g} (was {bmax:.6g} at x = {xmax:.6g})")
+
+    def exact(z):
+        return np.maximum((bb_fn(z) + shift) * scale, 0.0)
+    return _fast(exact, lo, hi), steps
+
+
+def inverse_c(shear, gap, *, kappa, x=None, b_cap=10.0, regularize=True, interp="pchip") -> SlipDesign:
+    """Inverse problem C: slip b/H that gives a target bottom-wall shear rate.
+
+    Parameters
+    ----------
+    shear : number, callable or samples on x
+        Target dv_x/dy at y = 0 (units of the shear scale Q/(gamma L)/(gamma L)); > 0.
+    gap : number, callable or samples on x
+        The (known) gap, > 0.
+    kappa : float
+        x_c / L.
+    x : output grid (default 1001 points on [-1/kappa, 1/kappa]).
+    b_cap : float
+        Largest slip allowed, in units of H (the paper caps near 10 H).
+    regularize : bool
+        Shift/cap as the paper does; if False, an infeasible target raises.
+    """
+    kappa = v.positive("kappa", kappa)
+    b_cap = v.positive("b_cap", b_cap)
+    lo, hi = -1.0 / kappa, 1.0 / kappa
+    xg = _grid(x, kappa)
+    tau = coefficient("shear", shear, lo=lo, hi=hi, x=xg, interp=interp)
+    g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
+
+    def raw(z):
+        gz = g(z)
+        return 0.25 * gz * (6.0 / (gz**2 * tau(z)) - 1.0)
+    bb_fn, steps = _regularise_slip(raw, lo, hi, xg, b_cap, regularize, "C")
+    b = bb_fn(xg)
+    return SlipDesign(x=xg, b_over_H=b, shear_target=tau(xg), shear=model.bottom_shear(g(xg), b),
+                      regularisation=tuple(steps), b_over_H_at=bb_fn)
+
+
+def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0, regularize=True,
+              interp="pchip") -> DesignResult:
+    """Inverse problem A: slip b/H (and p0_bar) that give a target gap for a given layer xi.
+
+    Parameters
+    ----------
+    gap : number, callable or samples on x
+        Target gap (deformed height over H), > 0, not equal to 1 at the outlet.
+    xi : number, callable or samples on x
+        The layer profile Delta / max Delta, > 0.
+    gamma, kappa, phi0 : float
+        Dimensionless groups (see :mod:`ehd_reduced.params`); ``beta`` is carried along.
+    b_cap : float
+        Largest slip allowed (units of H).
+    """
+    gamma = v.positive("gamma", gamma)
+    kappa = v.positive("kappa", kappa)
+    phi0 = v.positive("phi0", phi0)
+    b_cap = v.positive("b_cap", b_cap)
+    lo, hi = -1.0 / kappa, 1.0 / kappa
+    xg = _grid(x, kappa)
+    g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
+    xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
+    a = phi0 / gamma
+    P = cheb.adapt(lambda z: (g(z) - 1.0) / (a * xi_c(z)), lo, hi)
+    dP = P.derivative()
+    p0_bar = float(P(np.array([hi]))[0])
+
+    def raw(z):
+        gz = g(z)
+        t = gz**3 * dP(z)
+        return -0.25 * gz * (12.0 + t) / (3.0 + t)
+    bb_fn, steps = _regularise_slip(raw, lo, hi, xg, b_cap, regularize, "A")
+    fwd = solve(xi_c.func if xi_c.kind == "callable" else (xi_c.value if xi_c.kind == "constant" else xi_c.ys),
+                bb_fn, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=xg, interp=interp)
+    return _design("A", xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, xi_c, bb_fn)
+
+
+def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1e-3, regularize=True,
+              interp="pchip") -> DesignResult:
+    """Inverse problem B: the layer profile xi (with beta, phi0, p0_bar) that gives a target gap.
+
+    Parameters
+    ----------
+    gap : number, callable or samples on x
+        Target gap (deformed height over H), > 0, not equal to 1 at the outlet.
+    b_over_H : number, callable or samples on x
+        Slip on the bottom wall (b / H >= 0).
+    gamma, kappa : float
+        H / L and x_c / L.
+    phi0, beta : float
+        The starting deflection scale and thickness ratio (before rescaling).
+    xi_floor : float
+        After a shift, the thinnest layer as a fraction of the thickest (must be > 0).
+    regularize : bool
+        If False, a target that needs a non-positive thickness raises.
+
+    Returns
+    -------
+    DesignResult with ``beta`` and ``phi0`` rescaled so that max xi = 1.
+    """
+    gamma = v.positive("gamma", gamma)
+    kappa = v.positive("kappa", kappa)
+    phi0 = v.positive("phi0", phi0)
+    beta = v.positive("beta", beta)
+    xi_floor = v.in_range("xi_floor", xi_floor, 0.0, 1.0, lo_open=True, hi_open=True)
+    lo, hi = -1.0 / kappa, 1.0 / kappa
+    xg = _grid(x, kappa)
+    g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
+    bb = coefficient("b_over_H", b_over_H, lo=lo, hi=hi, x=xg, interp=interp, allow_zero=True)
+    a0 = phi0 / gamma
+    g_out = float(g(np.array([hi]))[0])
+    if abs(g_out - 1.0) < 1e-12:
+        raise ValueError("gap at the outlet must differ from 1 for inverse B (xi(1/kappa) = 1 "
+                         f"needs a non-zero outlet pressure); got gap(1/kappa) = {g_out!r}")
+    p0_raw = (g_out - 1.0) / a0
+    F = cheb.adapt(lambda z: -model.dpdx_of_gap(g(z), bb(z)), lo, hi)
+    I = F.integral_from_right()
+
+    def p_of(z):
+        return p0_raw + I(z)
+
+    pz = p_of(np.union1d(np.linspace(lo, hi, _FINE), xg))
+    if np.any(pz == 0.0):
+        raise InfeasibleTargetError("needs zero pressure where the gap is not 1", float(xg[0]))
+
+    def xi_raw(z):
+        return (g(z) - 1.0) / (a0 * p_of(z))
+
+    steps = []
+    xmin_v, xmin_x, xmax_v, xmax_x = _extremum(xi_raw, lo, hi, xg)
+    shift = 0.0
+    if xmin_v <= 0.0:
+        if not regularize:
+            raise InfeasibleTargetError(f"needs a non-positive layer thickness (xi = {xmin_v:.4g}) in inverse B",
+                                        xmin_x)
+        shift = -xmin_v + xi_floor * (xmax_v - xmin_v)
+        steps.append(f"shift: xi raised by {shift:.6g} (most negative xi = {xmin_v:.6g} at x = {xmin_x:.6g})")
+        xmax_v += shift
+    scale = xmax_v
+    if abs(scale - 1.0) > 1e-12:
+        steps.append(f"scale: xi divided by max xi = {scale:.6g} (at x = {xmax_x:.6g}); beta and phi0 "
+                     f"multiplied by it")
+
+    def xi_exact(z):
+        return (xi_raw(z) + shift) / scale
+    xi_fn = _fast(xi_exact, lo, hi)
+
+    beta_f, phi0_f = beta * scale, phi0 * scale
+    a_f = phi0_f / gamma
+    p0_bar = (g_out - 1.0) / (a_f * float(xi_fn(np.array([hi]))[0]))
+    bb_in = bb.func if bb.kind == "callable" else (bb.value if bb.kind == "constant" else bb.ys)
+    fwd = solve(xi_fn, bb_in, gamma=gamma, kappa=kappa, phi0=phi0_f, p0_bar=p0_bar, x=xg, interp=interp)
+    return _design("B", xg, g, fwd, gamma, kappa, beta_f, phi0_f, p0_bar, steps, xi_fn, bb)
+
+
+def _design(problem, xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, xi_fn, bb_fn):
+    target = g(xg)
+    err = float(np.abs(fwd.gap - target).max())
+    for arr in (target,):
+        arr.setflags(write=False)
+    return DesignResult(problem=problem, x=fwd.x, xi=fwd.xi, b_over_H=fwd.b_over_H, gap_target=target,
+                        gap=fwd.gap, target_error=err, gamma=gamma, kappa=kappa, beta=beta, phi0=phi0,
+                        p0_bar=p0_bar, regularisation=tuple(steps), forward=fwd, xi_at=xi_fn,
+                        b_over_H_at=bb_fn)
