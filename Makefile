@@ -1,0 +1,55 @@
+# make env    provision the FEniCSx environment if needed (docker/provision)
+# make test   reduced-model tests in a fresh host venv, then every test inside
+#             the environment, then the MPI-marked tests on 2 ranks
+# make demo   the reduced model's figures into results/figures
+# make clean  remove what builds and tests leave in the checkout
+#             (make clean-env also deletes the cached root filesystems)
+
+SHELL := bash
+.SHELLFLAGS := -euo pipefail -c
+PYTHON ?= python3
+RUN := docker/run
+
+# $(call pytest,CMD): run a pytest command line. pytest's exit status 5 means
+# it selected no test, which here is a failure with its own message, never a
+# silent pass.
+pytest = status=0; $(1) || status=$$?; \
+	if [ $$status -eq 5 ]; then \
+		echo "make: error: pytest selected no tests (exit 5) in 'make $@'" >&2; exit 1; \
+	fi; \
+	exit $$status
+
+.PHONY: env test test-host test-env test-mpi demo clean clean-env
+
+env:
+	docker/provision
+
+test: env test-host test-env test-mpi
+
+# The reduced model on the host's own Python, in a throw-away venv holding
+# only the installed project and its declared test dependencies: proves
+# that ehd_reduced needs nothing but numpy and scipy. pytest runs from the
+# temporary directory so that it imports the installed package, not the
+# checkout.
+test-host:
+	tmp=$$(mktemp -d); trap 'rm -rf "$$tmp"' EXIT; \
+	$(PYTHON) -m venv "$$tmp/venv"; \
+	"$$tmp/venv/bin/pip" install --disable-pip-version-check -q ".[test]"; \
+	cd "$$tmp"; \
+	$(call pytest,"$$tmp/venv/bin/python" -m pytest -p no:cacheprovider -m "not dolfinx" "$(CURDIR)/tests")
+
+test-env: env
+	$(call pytest,$(RUN) python3 -m pytest tests)
+
+test-mpi: env
+	$(call pytest,$(RUN) mpirun -n 2 python3 -m pytest -p no:cacheprovider --color=no -m mpi tests)
+
+demo: env
+	$(RUN) python3 -m ehd_reduced figures --out results/figures
+
+clean:
+	rm -rf build dist *.egg-info .pytest_cache .hypothesis results out
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +
+
+clean-env:
+	docker/provision --remove

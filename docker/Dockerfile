@@ -1,0 +1,28 @@
+# The FEniCSx environment as a Docker image, for hosts with a Docker engine
+# (docker/provision builds it as ehd-shape-env:HASH; docker/run uses it).
+#
+# Same recipe as the root filesystem that docker/provision makes with
+# debootstrap on hosts without Docker: Debian 13 plus exactly the packages of
+# docker/packages.txt, installed by the same script, docker/install-packages,
+# which also checks that BLAS/LAPACK resolve to OpenBLAS. This image is not
+# built on the project's own machines (they have no Docker engine); the
+# root filesystem is, and the tests run there. The apt sources are the base
+# image's own.
+FROM debian:trixie-slim
+
+COPY docker/packages.txt docker/install-packages /tmp/ehd-provision/
+RUN /tmp/ehd-provision/install-packages /tmp/ehd-provision/packages.txt \
+    && rm -rf /tmp/ehd-provision
+
+# Open MPI 5 as root over shared memory (docker/in-env sets the same, and
+# also PYTHONPATH, HOME, MPLCONFIGDIR and an Xvfb display for pyvista).
+ENV OMPI_ALLOW_RUN_AS_ROOT=1 \
+    OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 \
+    OMPI_MCA_btl=self,sm \
+    OMPI_MCA_pml=ob1 \
+    PRTE_MCA_rmaps_default_mapping_policy=:oversubscribe
+
+COPY . /opt/ehd-shape
+WORKDIR /opt/ehd-shape
+ENTRYPOINT ["/opt/ehd-shape/docker/in-env"]
+CMD ["make", "test"]
