@@ -353,7 +353,7 @@ def _solve_chebyshev(prob, n=None, n_max=513, breakpoints=()):
 
 
 # ---------------------------------------------------------- Hermite-Simpson
-def _hs_newton(prob, X, p, max_iter=60):
+def _hs_newton(prob, X, p, max_iter=60, loose=False):
     XL, XR = X[:-1], X[1:]
     h = XR - XL
     XM = 0.5 * (XL + XR)
@@ -392,8 +392,10 @@ def _hs_newton(prob, X, p, max_iter=60):
         size = np.abs(step * dp).max()
         scale = max(1.0, np.abs(p).max())
         # quadratic convergence: a step of 1e-7 leaves an error of order 1e-14
-        if size <= 1e-14 * scale or (step == 1.0 and size <= 1e-7 * scale and size <= 1e-3 * last):
-            return p, it
+        if size <= 1e-14 * scale or (step == 1.0 and size <= 1e-7 * scale and size <= 1e-3 * last) or \
+                (loose and step == 1.0 and size <= 1e-9 * scale):
+            # f from before the last (tiny) update: good enough to prolongate a guess
+            return p, it, f
         last = size
     raise _NotConverged(f"Newton stalled after {max_iter} iterations", X[int(np.argmax(np.abs(dp)))])
 
@@ -414,6 +416,27 @@ def _coarsen(xb):
     return idx
 
 
+def _prolong(Xn, Xk, pk, fk):
+    """Cubic Hermite interpolation of (pk, fk) on Xk at the nodes Xn, where Xk is
+    ``Xn[_coarsen(Xn)]``: copies at shared nodes, the Hermite cubic in between."""
+    idx = _coarsen(Xn)
+    out = np.empty(Xn.size)
+    out[idx] = pk
+    mask = np.ones(Xn.size, dtype=bool)
+    mask[idx] = False
+    i = np.flatnonzero(mask)
+    j = np.searchsorted(idx, i) - 1  # coarse interval holding fine node i
+    x0, x1 = Xk[j], Xk[j + 1]
+    h = x1 - x0
+    t = (Xn[i] - x0) / h
+    h00 = (1 + 2 * t) * (1 - t) ** 2
+    h10 = t * (1 - t) ** 2
+    h01 = t * t * (3 - 2 * t)
+    h11 = t * t * (t - 1)
+    out[i] = h00 * pk[j] + h10 * h * fk[j] + h01 * pk[j + 1] + h11 * h * fk[j + 1]
+    return out
+
+
 def _solve_hs(prob, xg, refine=None, max_points=4_000_000):
     """Hermite-Simpson on the output grid (refined by ``refine``), with a Richardson
     error estimate against the grid of every other node, refining the output grid's
@@ -422,25 +445,47 @@ def _solve_hs(prob, xg, refine=None, max_points=4_000_000):
     max_points = v.integer("max_points", max_points, 10)
     iters = 0
 
-    def run(X, guess):
+    last_f = {}
+
+    def run(X, guess, loose=False):
         nonlocal iters
-        p, it = _hs_newton(prob, X, guess)
+        p, it, f = _hs_newton(prob, X, guess, loose=loose)
         iters += it
+        last_f[X.size] = f
         return p
 
-    def hermite(X, p):
-        return CubicHermiteSpline(X, p, prob.f(X, p))
+    def hermite(X, p, fresh=False):
+        f = prob.f(X, p) if fresh or X.size not in last_f else last_f[X.size]
+        if fresh:
+            return CubicHermiteSpline(X, p, f)
+        return lambda Xn: _prolong(Xn, X, p, f)
+
+    def nested(X):
+        """Newton on X; on large grids (> 4097 points) started from coarser subsets
+        of X (nested iteration), which leaves one or two Newton steps on the fine
+        grid. On smaller grids the frozen-coefficient guess is cheaper (measured
+        with ``bench``)."""
+        chain = [np.arange(X.size)]
+        while chain[-1].size > 4097:
+            chain.append(chain[-1][_coarsen(X[chain[-1]])])
+        Xk = X[chain[-1]]
+        pk = run(Xk, prob.guess(Xk), loose=len(chain) > 1)
+        for level, idx in enumerate(reversed(chain[:-1])):
+            Xn = X[idx]
+            pk = run(Xn, hermite(Xk, pk)(Xn), loose=level < len(chain) - 2)
+            Xk = Xn
+        return pk
 
     if refine is not None:
         r = v.integer("refine", refine, 1)
         X = _subdivide(xg, r)
-        p = run(X, prob.guess(X))
+        p = nested(X)
         est = np.nan
         msg = f"converged on {X.size} points (refine = {r}, no error estimate)"
     else:
         if xg.size >= 5:
             Xc = xg[_coarsen(xg)]
-            pc = run(Xc, prob.guess(Xc))
+            pc = nested(Xc)
             r, X = 1, xg
             p = run(X, hermite(Xc, pc)(X))
         else:
@@ -460,7 +505,7 @@ def _solve_hs(prob, xg, refine=None, max_points=4_000_000):
             X = _subdivide(xg, r)
             p = run(X, hermite(Xc, pc)(X))
         msg = f"converged on {X.size} points (output grid x {r}), Richardson error estimate {est:.2e}"
-    spline = hermite(X, p)
+    spline = hermite(X, p, fresh=True)
     exact = p[::r] if X.size == r * (xg.size - 1) + 1 else None
     return _Solution(spline, X.size, iters, est, msg, exact)
 
@@ -505,6 +550,8 @@ def _solve_fd(prob, n=1001, tol=1e-10, max_iter=100):
             if step < 1e-8:
                 raise _NotConverged("Newton step cannot keep the gap positive", X[int(np.argmin(g))])
         p = p + step * dp
+        if step == 1.0 and np.abs(dp).max() <= 1e-13 * max(1.0, np.abs(p).max()):
+            break  # the update is at roundoff level: the residual cannot fall further at this n
     else:
         raise _NotConverged(f"relative residual {size.max():.2e} > tol = {tol:g} after {max_iter} Newton iterations",
                             X[int(np.argmax(size))])

@@ -77,3 +77,26 @@ def frozen_guess(x, xi, bb, *, a, p0_bar, x_out):
         p = np.where(ax > 1e-12, (np.maximum(arg, 1e-12) ** 0.25 - 1.0) / np.where(ax > 1e-12, ax, 1.0),
                      p0_bar + 12.0 * slip * (x_out - np.asarray(x, dtype=float)))
     return p
+
+
+def uniform_slip_potential(g, bb):
+    """Phi(g) = int g^3 (g + 4 bb) / (g + bb) dg
+             = g^4/4 + bb g^3 - (3/2) bb^2 g^2 + 3 bb^3 g - 3 bb^4 ln(g + bb).
+    For xi = 1 and constant bb the ODE reads dPhi(g)/dx = -12 a."""
+    g = np.asarray(g, dtype=float)
+    return g**4 / 4 + bb * g**3 - 1.5 * bb**2 * g**2 + 3 * bb**3 * g - 3 * bb**4 * np.log(g + bb)
+
+
+def uniform_slip_pressure(x, *, a, p0_bar, bb, x_out):
+    """Closed form for xi = 1 and constant slip bb: Phi(g(x)) = Phi(g_out) + 12 a (x_out - x),
+    solved for g by Newton's method (Phi is increasing), then p = (g - 1) / a."""
+    x = np.asarray(x, dtype=float)
+    g_out = 1.0 + a * p0_bar
+    target = uniform_slip_potential(g_out, bb) + 12.0 * a * (x_out - x)
+    g = (g_out**4 + 48.0 * a * (x_out - x)) ** 0.25
+    for _ in range(100):
+        step = (uniform_slip_potential(g, bb) - target) / (g**3 * (g + 4 * bb) / (g + bb))
+        g = g - step
+        if np.abs(step).max() < 1e-15 * np.abs(g).max():
+            break
+    return (g - 1.0) / a

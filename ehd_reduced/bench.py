@@ -1,0 +1,149 @@
+"""Work-precision benchmark of the forward solvers: error against run time.
+
+The reference is the closed form for a uniform layer with constant slip b = H
+(:func:`ehd_reduced.model.uniform_slip_pressure`), and for fig3b and fig4b the
+Chebyshev solver at rtol = 1e-14 (the tests check it against scipy's DOP853). ``auto`` runs at several tolerances on the default
+1001-point output grid; ``fd-newton`` (the paper's scheme) on n = 101 ...
+100001 nodes, its error read at its own nodes. Times are medians of repeated
+runs on this machine (at least 5 runs or 0.3 s). The last table times the
+100-point pressure-drop curve of figure 9 (fig4b, profiled layer).
+
+Run: ``python -m ehd_reduced bench [--json] [--plot PATH] [--quick]``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from . import cases, model
+from .forward import solve
+
+FD_N = (101, 301, 1001, 3001, 10001, 30001, 100001)
+AUTO_RTOL = (1e-6, 1e-8, 1e-10, 1e-12)
+
+
+def _timed(fn, min_runs=5, min_time=0.3):
+    times, out = [], None
+    t_start = time.perf_counter()
+    while len(times) < min_runs or time.perf_counter() - t_start < min_time:
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+        if len(times) >= 200:
+            break
+    return out, float(np.median(times))
+
+
+def problems():
+    """The benchmark problems: name -> (solve kwargs, exact p callable or None)."""
+    d = cases._system("table1").dimensionless()
+    k = cases.KAPPA
+    a = d.phi0 / d.gamma
+    out = {"uniform, b = H (closed form)": (
+        dict(xi=1.0, b_over_H=1.0, gamma=d.gamma, kappa=k, phi0=d.phi0, p0_bar=35.0),
+        lambda x: model.uniform_slip_pressure(x, a=a, p0_bar=35.0, bb=1.0, x_out=1 / k))}
+    for name in ("fig3b", "fig4b"):
+        c = cases.run(name)
+        out[name] = (dict(xi=c.xi_at, b_over_H=0.0, gamma=c.gamma, kappa=k, phi0=c.phi0, p0_bar=c.p0_bar), None)
+    return out
+
+
+def run(quick=False):
+    rows = []
+    fd_n = FD_N[:5] if quick else FD_N
+    for pname, (kw, exact) in problems().items():
+        if exact is None:
+            ref = solve(**kw, method="chebyshev", rtol=1e-14, n_max=2049)
+            exact = ref.pressure_at
+        for rtol in AUTO_RTOL:
+            r, t = _timed(lambda: solve(**kw, method="auto", rtol=rtol))
+            pe = exact(r.x)
+            rows.append(dict(problem=pname, method="auto", setting=f"rtol={rtol:g}", nodes=r.n_nodes,
+                             error=float(np.abs(r.p - pe).max() / np.abs(pe).max()), time_s=t))
+        for n in fd_n:
+            xg = np.linspace(-1 / kw["kappa"], 1 / kw["kappa"], n)
+            r, t = _timed(lambda: solve(**kw, method="fd-newton", n=n, x=xg), min_runs=3 if n > 10000 else 5)
+            pe = exact(r.x)
+            rows.append(dict(problem=pname, method="fd-newton", setting=f"n={n}", nodes=n,
+                             error=float(np.abs(r.p - pe).max() / np.abs(pe).max()), time_s=t))
+    _, tcurve = _timed(lambda: cases.pressure_drop_curve("fig4b"), min_runs=3, min_time=0.0)
+    return rows, tcurve
+
+
+def _machine():
+    return f"{platform.node() or 'host'}: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, " \
+           f"Python {platform.python_version()}, numpy {np.__version__}"
+
+
+def format_table(rows, tcurve) -> str:
+    lines = [f"machine: {_machine()}", "",
+             "| problem | method | setting | nodes | max rel. error | time (ms) |",
+             "|---|---|---|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['problem']} | {r['method']} | {r['setting']} | {r['nodes']} | {r['error']:.2e} | "
+                     f"{r['time_s'] * 1e3:.2f} |")
+    lines += ["", "| summary | value |", "|---|---|"]
+    for pname in dict.fromkeys(r["problem"] for r in rows):
+        fd = next(r for r in rows if r["problem"] == pname and r["setting"] == "n=1001")
+        au = next(r for r in rows if r["problem"] == pname and r["setting"] == "rtol=1e-08")
+        lines.append(f"| {pname}: auto (rtol 1e-8) vs fd-newton n=1001 | error {au['error']:.1e} vs {fd['error']:.1e} "
+                     f"({fd['error'] / max(au['error'], 1e-300):.0e}x smaller), time {au['time_s'] * 1e3:.2f} vs "
+                     f"{fd['time_s'] * 1e3:.2f} ms |")
+    lines.append(f"| 100-point pressure-drop curve (fig4b, profiled) | {tcurve:.3f} s |")
+    return "\n".join(lines)
+
+
+def plot(rows, path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(6.4, 4.4))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    colors = dict(zip(dict.fromkeys(r["problem"] for r in rows), ("C0", "C1", "C2", "C3")))
+    for (pname, method), mk in (((p, m), "o-" if m == "auto" else "s--") for p in colors for m in ("auto", "fd-newton")):
+        sel = [r for r in rows if r["problem"] == pname and r["method"] == method]
+        ax.loglog([r["time_s"] * 1e3 for r in sel], [max(r["error"], 1e-16) for r in sel], mk,
+                  color=colors[pname], label=f"{pname}, {method}", ms=4)
+    ax.set_xlabel("run time (ms, median)")
+    ax.set_ylabel("max relative error in p")
+    ax.set_title("Forward solver: error against run time")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=d)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=130)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m ehd_reduced bench", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", action="store_true", help="print the rows as JSON")
+    ap.add_argument("--plot", metavar="PATH", help="also write the error-against-time plot (PNG)")
+    ap.add_argument("--quick", action="store_true", help="fd-newton only up to n = 10001")
+    args = ap.parse_args(argv)
+    rows, tcurve = run(quick=args.quick)
+    if args.json:
+        print(json.dumps(dict(machine=_machine(), rows=rows, pressure_drop_curve_s=tcurve), indent=1))
+    else:
+        print(format_table(rows, tcurve))
+    if args.plot:
+        plot(rows, args.plot)
+        print(f"wrote {args.plot}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
