@@ -10,14 +10,12 @@ SHELL := bash
 PYTHON ?= python3
 RUN := docker/run
 
-# $(call pytest,CMD): run a pytest command line. pytest's exit status 5 means
-# it selected no test, which here is a failure with its own message, never a
-# silent pass.
-pytest = status=0; $(1) || status=$$?; \
-	if [ $$status -eq 5 ]; then \
-		echo "make: error: pytest selected no tests (exit 5) in 'make $@'" >&2; exit 1; \
-	fi; \
-	exit $$status
+# Append `|| $(no_tests)` to a pytest command: pytest's exit status 5 means
+# it selected no test, which here is a failure with its own message, never
+# a silent pass; other statuses pass through.
+no_tests = { status=$$?; if [ $$status -eq 5 ]; then \
+	echo "make: error: pytest selected no tests (exit 5) in 'make $@'" >&2; status=1; fi; \
+	exit $$status; }
 
 .PHONY: env test test-host test-env test-mpi demo clean clean-env
 
@@ -36,13 +34,13 @@ test-host:
 	$(PYTHON) -m venv "$$tmp/venv"; \
 	"$$tmp/venv/bin/pip" install --disable-pip-version-check -q ".[test]"; \
 	cd "$$tmp"; \
-	$(call pytest,"$$tmp/venv/bin/python" -m pytest -p no:cacheprovider -m "not dolfinx" "$(CURDIR)/tests")
+	"$$tmp/venv/bin/python" -m pytest -p no:cacheprovider -m "not dolfinx" "$(CURDIR)/tests" || $(no_tests)
 
 test-env: env
-	$(call pytest,$(RUN) python3 -m pytest tests)
+	$(RUN) python3 -m pytest tests || $(no_tests)
 
 test-mpi: env
-	$(call pytest,$(RUN) mpirun -n 2 python3 -m pytest -p no:cacheprovider --color=no -m mpi tests)
+	$(RUN) mpirun -n 2 python3 -m pytest -p no:cacheprovider --color=no -m mpi tests || $(no_tests)
 
 demo: env
 	$(RUN) python3 -m ehd_reduced figures --out results/figures
