@@ -9,6 +9,12 @@ from __future__ import annotations
 class ChannelClosedError(ValueError):
     """The gap g = 1 + a xi p reaches zero: the layer touches the bottom wall.
 
+    Going upstream the gap obeys dg/d(-x) = -a xi' p + 12 a xi (g + bb) / (g^3 (g + 4 bb)),
+    whose last term grows without bound as g -> 0; so for a layer of finite slope the
+    gap can close only at the outlet (1 + a xi(1/kappa) p0_bar <= 0), which is where
+    this error is normally raised. Inside the channel it is raised only if a solver's
+    own solution has a non-positive gap (then an adaptive integration locates it).
+
     Attributes
     ----------
     x : float
