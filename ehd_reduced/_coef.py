@@ -95,7 +95,7 @@ def _check_values(name, vals, xs, allow_zero, lower, upper):
     bad = ~np.isfinite(vals)
     if np.any(bad):
         i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{name} must be finite; got {vals[i]!r}{where(i)}")
+        raise ValueError(f"{name} must be finite; got {float(vals[i])!r}{where(i)}")
     if allow_zero:
         bad = vals < 0
         rng = ">= 0"
@@ -104,10 +104,10 @@ def _check_values(name, vals, xs, allow_zero, lower, upper):
         rng = "> 0"
     if np.any(bad):
         i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{name} must be {rng}; got {vals[i]!r}{where(i)}")
+        raise ValueError(f"{name} must be {rng}; got {float(vals[i])!r}{where(i)}")
     if lower is not None and np.any(vals < lower):
         i = int(np.argmin(vals))
-        raise ValueError(f"{name} must be >= {lower:g}; got {vals[i]!r}{where(i)}")
+        raise ValueError(f"{name} must be >= {lower:g}; got {float(vals[i])!r}{where(i)}")
     if upper is not None and np.any(vals > upper):
         i = int(np.argmax(vals))
-        raise ValueError(f"{name} must be <= {upper:g}; got {vals[i]!r}{where(i)}")
+        raise ValueError(f"{name} must be <= {upper:g}; got {float(vals[i])!r}{where(i)}")

@@ -177,6 +177,7 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
         chosen = "hermite-simpson"
     runners = {"chebyshev": _solve_chebyshev, "hermite-simpson": _solve_hs,
                "fd-newton": _solve_fd, "ivp": _solve_ivp}
+    _check_options(method, chosen, runners[chosen], options)
     try:
         sol = runners[chosen](prob, xg, **options) if chosen == "hermite-simpson" else runners[chosen](prob, **options)
     except _NotConverged as exc:
@@ -192,10 +193,13 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
     return _result(prob, xg, sol, chosen, gamma, kappa, phi0, time.perf_counter() - t0)
 
 
-def _unknown_options(method, options, allowed):
+def _check_options(method, chosen, runner, options):
+    import inspect
+    allowed = [n for n in inspect.signature(runner).parameters if n not in ("prob", "xg")]
     extra = set(options) - set(allowed)
     if extra:
-        raise ValueError(f"unknown option(s) for method {method!r}: {sorted(extra)}; allowed: {sorted(allowed)}")
+        via = f" (auto chose {chosen!r})" if method == "auto" else ""
+        raise ValueError(f"unknown option(s) for method {chosen!r}{via}: {sorted(extra)}; allowed: {allowed}")
 
 
 @dataclass

@@ -155,7 +155,7 @@ def case_figure(name: str, system="table1", result: cases.CaseResult | None = No
     hi = float(res.gap.max())
     pad = 0.08 * (hi - lo) + 1e-3
     ax.set_ylim(lo - pad, hi + 2.2 * pad)
-    ax.legend(loc="upper right", fontsize=7, ncol=3, frameon=False)
+    ax.legend(loc="best", fontsize=7, ncol=1, framealpha=0.85, edgecolor="none")
 
     if show_slip:
         ax = axes["slip"]

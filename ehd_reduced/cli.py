@@ -1,0 +1,364 @@
+"""Command line: ``python -m ehd_reduced <command>``.
+
+Commands
+--------
+``design --case NAME [--system table1|table2] [--n N] [--json] [-o FILE]``
+    Build and solve one of the paper's cases (:func:`ehd_reduced.cases.run`);
+    print a summary, or with ``--json`` one JSON object (the case's groups,
+    regularisation steps, pressure drop and arrays x, xi, b_over_H, gap,
+    gap_target, p, shear_bottom).
+``solve --xi EXPR --b EXPR --phi0 F --p0-bar F [--gamma F] [--kappa F] [--n N] [--method M] [--json] [-o FILE]``
+    The forward problem for a layer profile xi(x) and slip b/H(x) given as
+    formulas in x (numbers, ``x``, ``+ - * / **``, ``pi``, ``e`` and the
+    functions sin cos tan sinh cosh tanh exp log sqrt arctanh arctan abs),
+    parsed by a whitelist of the syntax tree: nothing is ever ``eval``'d.
+``figures --out DIR [--system ...] [--only NAME ...]``
+    Write the paper's figures 2-9 as PNGs (:func:`ehd_reduced.plots.make_all`;
+    needs matplotlib); print each path and the total time.
+``bench [ARGS ...]``
+    Hand ARGS to ``ehd_reduced.bench.main`` (imported only when asked for).
+
+Exit codes: 0 success; 1 the library refused the request (``error: ...`` on
+stderr, no traceback: a parameter out of range, a channel that closes, a
+solver that does not converge); 2 bad command-line arguments (argparse's
+message names the argument). Files (``-o``) are written to a temporary name
+in the target directory and renamed into place.
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import importlib
+import importlib.util
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import cases
+from .errors import ConvergenceError
+from .forward import METHODS
+
+SYSTEMS = ("table1", "table2")
+
+
+# ------------------------------------------------------------ formulas
+_FUNCS = {name: getattr(np, name) for name in
+          ("sin", "cos", "tan", "sinh", "cosh", "tanh", "exp", "log", "sqrt", "arctanh", "arctan", "abs")}
+_CONSTS = {"pi": math.pi, "e": math.e}
+_BINOPS = {ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply, ast.Div: np.divide, ast.Pow: np.power}
+_UNOPS = {ast.UAdd: np.positive, ast.USub: np.negative}
+_MAX_FORMULA = 500
+
+
+class Formula:
+    """A function of x parsed from text by a whitelist of Python's syntax tree.
+
+    Allowed: numbers, the variable ``x``, the constants ``pi`` and ``e``,
+    ``+ - * / **`` (and unary ``+ -``), parentheses, and one-argument calls of
+    the functions in ``_FUNCS``. Numbers are taken as floats, so ``10**10**10``
+    overflows to inf instead of building a huge integer. Anything else raises
+    ValueError naming the offending piece.
+    """
+
+    def __init__(self, text: str):
+        if not isinstance(text, str) or not text.strip():
+            raise ValueError("formula must be a non-empty string")
+        if len(text) > _MAX_FORMULA:
+            raise ValueError(f"formula longer than {_MAX_FORMULA} characters")
+        try:
+            tree = ast.parse(text.strip(), mode="eval")
+        except (SyntaxError, RecursionError, MemoryError) as exc:
+            raise ValueError(f"cannot parse formula {text!r}: {getattr(exc, 'msg', exc)}") from None
+        self.text = text.strip()
+        self._body = tree.body
+        self._check(self._body)
+
+    def _check(self, node):
+        if isinstance(node, ast.Constant):
+            if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
+                raise ValueError(f"only real numbers are allowed as constants; got {node.value!r}")
+        elif isinstance(node, ast.Name):
+            if node.id != "x" and node.id not in _CONSTS:
+                raise ValueError(f"unknown name {node.id!r}; allowed: x, {', '.join(_CONSTS)}")
+        elif isinstance(node, ast.BinOp):
+            if type(node.op) not in _BINOPS:
+                raise ValueError(f"operator {type(node.op).__name__} is not allowed; use + - * / **")
+            self._check(node.left)
+            self._check(node.right)
+        elif isinstance(node, ast.UnaryOp):
+            if type(node.op) not in _UNOPS:
+                raise ValueError(f"operator {type(node.op).__name__} is not allowed")
+            self._check(node.operand)
+        elif isinstance(node, ast.Call):
+            if not isinstance(node.func, ast.Name) or node.func.id not in _FUNCS:
+                raise ValueError(f"only the functions {', '.join(_FUNCS)} may be called")
+            if len(node.args) != 1 or node.keywords:
+                raise ValueError(f"{node.func.id} takes exactly one argument")
+            self._check(node.args[0])
+        else:
+            raise ValueError(f"{type(node).__name__} is not allowed in a formula")
+
+    def _eval(self, node, x):
+        if isinstance(node, ast.Constant):
+            return np.float64(node.value)
+        if isinstance(node, ast.Name):
+            return x if node.id == "x" else np.float64(_CONSTS[node.id])
+        if isinstance(node, ast.BinOp):
+            return _BINOPS[type(node.op)](self._eval(node.left, x), self._eval(node.right, x))
+        if isinstance(node, ast.UnaryOp):
+            return _UNOPS[type(node.op)](self._eval(node.operand, x))
+        return _FUNCS[node.func.id](self._eval(node.args[0], x))
+
+    def __call__(self, x):
+        x = np.asarray(x, dtype=float)
+        with np.errstate(all="ignore"):  # the solver's input checks report non-finite values
+            out = self._eval(self._body, x)
+        return np.broadcast_to(np.asarray(out, dtype=float), x.shape).copy()
+
+    def __repr__(self):
+        return f"Formula({self.text!r})"
+
+
+def _formula_arg(text):
+    try:
+        return Formula(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+# ------------------------------------------------------------ argument types
+def _int_at_least(lo):
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lo}; got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lo}; got {v}")
+        return v
+    return parse
+
+
+def _finite_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number; got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite; got {text!r}")
+    return v
+
+
+def _positive_float(text):
+    v = _finite_float(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0; got {text!r}")
+    return v
+
+
+# ------------------------------------------------------------ output
+def _jsonable(obj):
+    """NaN and inf to None, numpy scalars and arrays to Python, recursively."""
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def write_atomic(path, text: str) -> Path:
+    """Write ``text`` to ``path`` via a temporary file in the same directory and os.replace."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def _emit(args, payload: dict, summary: str) -> None:
+    text = json.dumps(_jsonable(payload), allow_nan=False)
+    if args.output is not None:
+        write_atomic(args.output, text + "\n")
+    if args.json:
+        print(text)
+    else:
+        print(summary)
+        if args.output is not None:
+            print(f"wrote {args.output}")
+
+
+def _extremes(label, x, y, fmt="{:.4g}"):
+    i, j = int(np.argmin(y)), int(np.argmax(y))
+    return (f"  {label}: min {fmt.format(y[i])} at x = {x[i]:.3g}, "
+            f"max {fmt.format(y[j])} at x = {x[j]:.3g}")
+
+
+# ------------------------------------------------------------ commands
+def _cmd_design(args) -> int:
+    x = None if args.n is None else np.linspace(-1.0 / cases.KAPPA, 1.0 / cases.KAPPA, args.n)
+    res = cases.run(args.case, args.system, x=x)
+    d = res.to_dict()
+    err = None if res.gap_target is None else float(np.max(np.abs(res.gap - res.gap_target)))
+    d.update(target_error=err, paper_caption=cases.CAPTIONS[args.case], method=res.forward.method,
+             solver_message=res.forward.message, n=int(res.x.size))
+    cap = cases.CAPTIONS[args.case]
+    lines = [f"case {res.name}: {res.title} (system {res.system})",
+             f"  steps: {'; '.join(res.steps)}",
+             f"  beta = {res.beta:.4g}, phi0 = {res.phi0:.4g}, p0_bar = {res.p0_bar:.4g}, "
+             f"gamma = {res.gamma:.4g}, kappa = {res.kappa:.4g}",
+             f"  paper caption: beta = {cap['beta']:g}, phi0 = {cap['phi0']:g}, p0_bar = {cap['p0_bar']:g}",
+             "  regularisation:" + (" none" if not res.regularisation else ""),
+             *[f"    - {s}" for s in res.regularisation],
+             _extremes("gap", res.x, res.gap),
+             _extremes("xi", res.x, res.xi),
+             _extremes("b/H", res.x, res.b_over_H),
+             f"  pressure drop = {res.forward.pressure_drop:.6g}",
+             f"  gap target error = {err:.3g}" if err is not None else "  gap target: none (forward case)",
+             f"  solver: {res.forward.method}, {res.forward.message}"]
+    _emit(args, d, "\n".join(lines))
+    return 0
+
+
+def _cmd_solve(args) -> int:
+    from .forward import solve
+    x = np.linspace(-1.0 / args.kappa, 1.0 / args.kappa, args.n)
+    r = solve(args.xi, args.b, gamma=args.gamma, kappa=args.kappa, phi0=args.phi0, p0_bar=args.p0_bar, x=x,
+              method=args.method)
+    d = dict(xi_formula=args.xi.text, b_over_H_formula=args.b.text, gamma=r.gamma, kappa=r.kappa, phi0=r.phi0,
+             p0_bar=r.p0_bar, method=r.method, success=r.success, status=r.status, message=r.message,
+             n_nodes=r.n_nodes, newton_iterations=r.newton_iterations, error_estimate=r.error_estimate,
+             pressure_drop=r.pressure_drop, x=r.x, xi=r.xi, b_over_H=r.b_over_H, p=r.p, h=r.h, gap=r.gap,
+             shear_bottom=r.shear_bottom)
+    lines = [f"forward problem: xi = {args.xi.text}, b/H = {args.b.text}",
+             f"  gamma = {r.gamma:.4g}, kappa = {r.kappa:.4g}, phi0 = {r.phi0:.4g}, p0_bar = {r.p0_bar:.4g}",
+             f"  solver: {r.method}, {r.message}",
+             f"  pressure drop = {r.pressure_drop:.6g}",
+             _extremes("gap", r.x, r.gap),
+             _extremes("p", r.x, r.p),
+             _extremes("bottom shear", r.x, r.shear_bottom)]
+    _emit(args, d, "\n".join(lines))
+    return 0
+
+
+def _cmd_figures(args) -> int:
+    try:
+        from . import plots
+    except ImportError as exc:
+        raise _CliError(f"the figures need matplotlib ({exc}); install it with: pip install matplotlib") from None
+    t0 = time.perf_counter()
+    names = plots.FIGURES if not args.only else tuple(args.only)
+    plots.make_all(args.out, args.system, names=names,
+                   log=lambda p, s: print(f"{p}  ({s:.2f} s)", flush=True))
+    print(f"total {time.perf_counter() - t0:.2f} s for {len(names)} figure(s)")
+    return 0
+
+
+def _cmd_bench(args, extra) -> int:
+    name = f"{__package__}.bench"
+    if name not in sys.modules and importlib.util.find_spec(name) is None:
+        raise _CliError("the benchmark module ehd_reduced.bench is not installed")
+    bench = importlib.import_module(name)
+    rc = bench.main(list(extra))
+    return 0 if rc is None else int(rc)
+
+
+class _CliError(Exception):
+    """A request the command line cannot serve (printed as ``error: ...``, exit 1)."""
+
+
+# ------------------------------------------------------------ parser
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m ehd_reduced",
+                                description="Reduced EHD model of a compliant microchannel with a profiled "
+                                            "soft layer (Karan et al., PRE 104, 015108, 2021).")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    d = sub.add_parser("design", help="build and solve one of the paper's cases (figures 2-6)",
+                       description="Build and solve one of the paper's cases.")
+    d.add_argument("--case", required=True, choices=cases.NAMES, metavar="NAME",
+                   help=f"case name, one of: {', '.join(cases.NAMES)}")
+    d.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")
+    d.add_argument("--n", type=_int_at_least(5), default=None,
+                   help="points of the output grid on [-5, 5] (default 1001)")
+    d.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    d.add_argument("-o", "--output", type=Path, default=None, help="also write the JSON object to this file")
+    d.set_defaults(handler=_cmd_design)
+
+    s = sub.add_parser("solve", help="forward problem for formulas xi(x) and b/H(x)",
+                       description="Solve the forward problem for a layer profile and slip given as formulas "
+                                   "in x (numbers, x, + - * / **, pi, e, " + " ".join(_FUNCS) + ").")
+    s.add_argument("--xi", type=_formula_arg, default=Formula("1"),
+                   help="layer thickness over its maximum, a formula in x (default 1)")
+    s.add_argument("--b", type=_formula_arg, default=Formula("0"),
+                   help="slip length over H, a formula in x (default 0)")
+    s.add_argument("--phi0", type=_positive_float, required=True, help="deflection scale phi0 (> 0)")
+    s.add_argument("--p0-bar", dest="p0_bar", type=_finite_float, required=True,
+                   help="dimensionless outlet pressure")
+    s.add_argument("--gamma", type=_positive_float, default=2e-4, help="H / L (default 2e-4)")
+    s.add_argument("--kappa", type=_positive_float, default=cases.KAPPA, help="x_c / L (default 0.2)")
+    s.add_argument("--n", type=_int_at_least(5), default=1001, help="points of the output grid (default 1001)")
+    s.add_argument("--method", choices=METHODS, default="auto", help="solver (default auto)")
+    s.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    s.add_argument("-o", "--output", type=Path, default=None, help="also write the JSON object to this file")
+    s.set_defaults(handler=_cmd_solve)
+
+    f = sub.add_parser("figures", help="write the paper's figures 2-9 as PNGs (needs matplotlib)",
+                       description="Write fig2a.png ... fig6b.png, fig7.png, fig8.png, fig9.png.")
+    f.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    f.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")
+    f.add_argument("--only", nargs="+", metavar="NAME", default=None,
+                   choices=(*cases.NAMES, "fig7", "fig8", "fig9"), help="write only these figures")
+    f.set_defaults(handler=_cmd_figures)
+
+    b = sub.add_parser("bench", add_help=False, help="run ehd_reduced.bench (arguments passed through)",
+                       description="Run ehd_reduced.bench.main with the remaining arguments.")
+    b.set_defaults(handler=None)
+    return p
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit code (argparse exits 2 itself on bad arguments)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if args.command != "bench" and extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    try:
+        if args.command == "bench":
+            return _cmd_bench(args, extra)
+        return args.handler(args)
+    except BrokenPipeError:  # stdout closed early (`| head`): stop quietly
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 1
+    except (ValueError, ConvergenceError, _CliError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1

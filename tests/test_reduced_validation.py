@@ -1,0 +1,116 @@
+"""Every invalid input raises ValueError naming the parameter and its range."""
+import math
+
+import numpy as np
+import pytest
+
+from ehd_reduced import System, TABLE1, inverse_a, inverse_b, inverse_c, lame, solve
+from ehd_reduced.params import Dimensionless, system
+
+KW = dict(gamma=2e-4, kappa=0.2, phi0=2.846e-6, p0_bar=35.0)
+X = np.linspace(-5, 5, 11)
+
+
+@pytest.mark.parametrize("change, match", [
+    (dict(gamma=0.0), "gamma must be > 0"),
+    (dict(gamma=-1e-4), "gamma must be > 0"),
+    (dict(kappa=math.nan), "kappa must be finite"),
+    (dict(phi0=-1.0), "phi0 must be > 0"),
+    (dict(p0_bar=math.inf), "p0_bar must be finite"),
+    (dict(p0_bar="a lot"), "p0_bar must be a real number"),
+    (dict(method="rk45"), "method must be one of"),
+    (dict(rtol=0.5), r"rtol must lie in \[1e-15, 0.01\]"),
+    (dict(interp="cubic"), "interp must be one of"),
+])
+def test_solve_scalar_arguments(change, match):
+    with pytest.raises(ValueError, match=match):
+        solve(1.0, 0.0, **{**KW, **change})
+
+
+@pytest.mark.parametrize("xi, b, x, match", [
+    (0.0, 0.0, None, "xi must be > 0; got 0.0"),
+    (-0.5, 0.0, None, "xi must be > 0"),
+    (math.nan, 0.0, None, "xi must be finite"),
+    (1.0, -1.0, None, "b_over_H must be >= 0; got -1.0"),
+    (lambda x: 1.0 - 0.3 * x, 0.0, None, "xi must be > 0; got .* at x = "),
+    (1.0, lambda x: np.where(x > 4, np.nan, 0.0), None, "b_over_H must be finite; got nan at x = "),
+    (np.ones(11), 0.0, None, "x is required"),
+    (np.ones(10), 0.0, X, r"xi samples must match x: shape \(10,\)"),
+    (np.ones(11), 0.0, X[::-1], "x must be strictly increasing"),
+    (np.ones(3), 0.0, [-5, 0, 0], "x must be strictly increasing"),
+    (np.ones(3), 0.0, [-4, 0, 5], "x must start at the inlet x = -5"),
+    (np.ones(3), 0.0, [-5, 0, 4], "x must end at the outlet x = 5"),
+    (np.ones(3), 0.0, [-5, np.nan, 5], "x must be finite"),
+    (np.ones((2, 2)), 0.0, X, "xi samples must match x"),
+    (np.array([1.0, 0.5, -0.1, 1, 1, 1, 1, 1, 1, 1, 1]), 0.0, X, "xi must be > 0; got -0.1 at x = -3"),
+])
+def test_solve_coefficients(xi, b, x, match):
+    with pytest.raises(ValueError, match=match):
+        solve(xi, b, x=x, **KW)
+
+
+def test_unknown_solver_option():
+    with pytest.raises(ValueError, match="unknown option|unexpected keyword"):
+        solve(1.0, 0.0, method="fd-newton", wobble=3, **KW)
+
+
+@pytest.mark.parametrize("E, nu, match", [
+    (0.0, 0.3, "E must be > 0"),
+    (9.5e3, 0.5, r"nu must lie in \[0, 0.5\)"),
+    (9.5e3, -0.1, r"nu must lie in \[0, 0.5\)"),
+    (9.5e3, math.nan, "nu must be finite"),
+])
+def test_material(E, nu, match):
+    with pytest.raises(ValueError, match=match):
+        lame(E, nu)
+    with pytest.raises(ValueError, match=match):
+        TABLE1.with_(E=E, nu=nu)
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("L", 0.0, r"L must be > 0 \(m\)"), ("H", -1e-6, r"H must be > 0 \(m\)"),
+    ("Q", 0.0, r"Q must be > 0 \(m\^2/s\)"), ("mu", math.nan, "mu must be finite"),
+    ("Delta_max", -1.0, "Delta_max must be > 0"), ("H", 1.0, "H must be < L"),
+])
+def test_system_fields(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        TABLE1.with_(**{field: value})
+
+
+def test_unknown_system_name():
+    with pytest.raises(ValueError, match=r"system must be one of \['table1', 'table2'\]"):
+        system("table3")
+
+
+def test_dimensionless_checks():
+    with pytest.raises(ValueError, match="beta must be > 0"):
+        Dimensionless(gamma=2e-4, kappa=0.2, beta=0.0, phi0=1e-6)
+
+
+def test_inverse_arguments():
+    g = lambda x: 2 - 0.95 * np.tanh(x)
+    with pytest.raises(ValueError, match="beta must be > 0"):
+        inverse_b(g, gamma=2e-4, kappa=0.2, phi0=2.8e-6, beta=-1)
+    with pytest.raises(ValueError, match=r"xi_floor must lie in \(0, 1\)"):
+        inverse_b(g, gamma=2e-4, kappa=0.2, phi0=2.8e-6, beta=0.02, xi_floor=0.0)
+    with pytest.raises(ValueError, match="gap at the outlet must differ from 1"):
+        inverse_b(lambda x: 1.0 + 0.0 * x, gamma=2e-4, kappa=0.2, phi0=2.8e-6, beta=0.02)
+    with pytest.raises(ValueError, match="gap must be > 0"):
+        inverse_b(lambda x: -1 + 0 * x, gamma=2e-4, kappa=0.2, phi0=2.8e-6, beta=0.02)
+    with pytest.raises(ValueError, match="shear must be > 0"):
+        inverse_c(0.0, g, kappa=0.2)
+    with pytest.raises(ValueError, match="b_cap must be > 0"):
+        inverse_a(g, 1.0, gamma=2e-4, kappa=0.2, phi0=2.8e-6, b_cap=0)
+
+
+def test_table_values():
+    lam, G = lame(9.5e3, 0.46)
+    assert G == pytest.approx(9.5e3 / 2.92)
+    assert lam + 2 * G == pytest.approx(9.5e3 * 0.54 / (1.46 * 0.08))
+    d = TABLE1.dimensionless()
+    assert d.gamma == pytest.approx(2e-4) and d.beta == pytest.approx(0.02)
+    assert d.phi0 == pytest.approx(2.846e-6, rel=1e-3)  # caption: 2.85e-6
+    assert TABLE1.pressure_scale == pytest.approx(0.2 / 8e-12 * 1e-3 * 6.25e-10 / 0.05**2)
+    assert TABLE1.reynolds == pytest.approx(2e-4 / 0.2 * 1e3 * 6.25e-10 / 1e-3)
+    sys_p0 = TABLE1.with_(p0=137.0 * TABLE1.pressure_scale)
+    assert sys_p0.dimensionless().p0_bar == pytest.approx(137.0)
