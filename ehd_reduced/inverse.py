@@ -32,6 +32,7 @@ from typing import Callable
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
+from scipy.optimize import minimize_scalar
 
 from . import _cheb as cheb
 from . import _validate as v
@@ -99,12 +100,12 @@ def _grid(x, kappa):
     return v.grid("x", x, lo=lo, hi=hi)
 
 
-_SPLINE_POINTS = 4001
+_SPLINE_POINTS = 8001
 
 
 def _fast(fn, lo, hi):
     """A quintic spline through ``fn`` on a fine uniform grid: the designed function as a
-    cheap callable (evaluation O(1) per point; error of order h^6, about 1e-13 for the
+    cheap callable (evaluation O(1) per point; error of order h^6, below 1e-10 for the
     paper's cases, checked by the round-trip tests)."""
     xs = np.linspace(lo, hi, _SPLINE_POINTS)
     spl = make_interp_spline(xs, fn(xs), k=5)
@@ -115,10 +116,20 @@ def _fast(fn, lo, hi):
 
 
 def _extremum(fn, lo, hi, x):
+    """(min, x of min, max, x of max) of fn on [lo, hi]: located on a fine grid, then
+    refined by a bounded scalar search between the neighbouring grid points."""
     xs = np.union1d(np.linspace(lo, hi, _FINE), x)
     vals = fn(xs)
-    i, j = int(np.argmin(vals)), int(np.argmax(vals))
-    return float(vals[i]), float(xs[i]), float(vals[j]), float(xs[j])
+    out = []
+    for k, sign in ((int(np.argmin(vals)), 1.0), (int(np.argmax(vals)), -1.0)):
+        best_v, best_x = float(vals[k]), float(xs[k])
+        a, b = xs[max(k - 1, 0)], xs[min(k + 1, xs.size - 1)]
+        r = minimize_scalar(lambda z: sign * float(fn(np.array([z]))[0]), bounds=(a, b), method="bounded",
+                            options=dict(xatol=1e-12))
+        if r.success and r.fun < sign * best_v:
+            best_v, best_x = sign * float(r.fun), float(r.x)
+        out += [best_v, best_x]
+    return tuple(out)
 
 
 def _regularise_slip(bb_fn, lo, hi, x, b_cap, regularize, problem):

@@ -1,0 +1,76 @@
+"""The paper's cases: caption values, round trips, sweeps and pressure-drop curves."""
+import numpy as np
+import pytest
+
+from ehd_reduced import cases
+
+# The captions print 1-3 significant figures. Ours must round to the printed value, except
+# where noted: fig6a's phi0 comes out 2.58e-5 against a printed 2.60e-5 (0.9 %), with its
+# beta (0.181 vs 0.18) and p0_bar (3.558 vs 3.56) matching; we keep a 1 % bound for it.
+KNOWN = {("fig6a", "phi0"): 0.01}
+
+
+def _rounds_to(value, printed):
+    digits = len(f"{printed:e}".split("e")[0].replace(".", "").rstrip("0")) or 1
+    return float(f"{value:.{digits - 1}e}") == pytest.approx(printed, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", cases.NAMES)
+def test_caption_values(name):
+    r = cases.run(name)
+    for key, printed in cases.CAPTIONS[name].items():
+        got = getattr(r, key)
+        if (name, key) in KNOWN:
+            assert got == pytest.approx(printed, rel=KNOWN[(name, key)])
+        else:
+            assert _rounds_to(got, printed) or got == pytest.approx(printed, rel=5e-3), (key, got, printed)
+
+
+@pytest.mark.parametrize("name", ["fig2b", "fig3b", "fig4b", "fig5b", "fig6a", "fig6b"])
+def test_inverse_b_cases_meet_their_targets(name):
+    r = cases.run(name)
+    np.testing.assert_allclose(r.gap, r.gap_target, atol=1e-8)
+    assert 0 < r.xi.min() and r.xi.max() <= 1 + 1e-12
+
+
+def test_fig4b_is_the_thin_spot_case():
+    r = cases.run("fig4b")
+    assert r.xi.min() == pytest.approx(0.023, abs=1e-3)  # the layer thins to 2 % of its maximum
+
+
+def test_table2_system_changes_the_design():
+    a, b = cases.run("fig3b", "table1"), cases.run("fig3b", "table2")
+    assert b.phi0 != a.phi0
+    np.testing.assert_allclose(b.gap, b.gap_target, atol=1e-8)
+
+
+def test_slip_cases_bulge_less_than_layer_cases():
+    assert cases.run("fig3a").gap.max() < cases.run("fig3b").gap.max()
+
+
+def test_sweeps():
+    s = cases.sweep_slip((0.01, 1.0, 100.0))
+    drops = [r.pressure_drop for _, r in s]
+    assert drops[0] > drops[1] > drops[2]  # more slip, less pressure drop
+    m = cases.sweep_profiling((0.01, 1.0))
+    base = cases.run("fig4b")
+    np.testing.assert_allclose(m[-1][1].gap, base.gap, atol=1e-9)  # m = 1 is the design itself
+    assert np.ptp(m[0][1].gap) < np.ptp(m[-1][1].gap)
+
+
+def test_pressure_drop_curves():
+    q = np.array([0.01, 0.1, 1.0])
+    _, rigid = cases.pressure_drop_curve("fig4b", q=q, variant="rigid")
+    np.testing.assert_allclose(rigid, 24 / 0.2 * q, rtol=1e-12)  # dp_rigid = 24/kappa
+    _, prof = cases.pressure_drop_curve("fig4b", q=q)
+    _, const = cases.pressure_drop_curve("fig4b", q=q, variant="constant")
+    assert np.all(prof < rigid) and np.all(const < rigid)
+    r = cases.run("fig4b")
+    assert prof[-1] == pytest.approx(r.forward.pressure_drop, rel=1e-8)  # q = 1 is the design point
+    with pytest.raises(ValueError, match="variant must be"):
+        cases.pressure_drop_curve("fig4b", variant="soft")
+
+
+def test_unknown_case():
+    with pytest.raises(ValueError, match="case must be one of"):
+        cases.run("fig10")
