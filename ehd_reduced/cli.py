@@ -71,11 +71,11 @@ class Formula:
             raise ValueError("formula must be a non-empty string")
         if len(text) > _MAX_FORMULA:
             raise ValueError(f"formula longer than {_MAX_FORMULA} characters")
+        self.text = text.strip()
         try:
             tree = ast.parse(text.strip(), mode="eval")
         except (SyntaxError, RecursionError, MemoryError) as exc:
             raise ValueError(f"cannot parse formula {text!r}: {getattr(exc, 'msg', exc)}") from None
-        self.text = text.strip()
         self._body = tree.body
         self._check(self._body)
 

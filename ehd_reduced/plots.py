@@ -151,8 +151,9 @@ def case_figure(name: str, system="table1", result: cases.CaseResult | None = No
         lab = "inverse-B target" if name[-1] == "b" or name.startswith("fig6") else "inverse-B target (no slip)"
         ax.plot(x, res.gap_target, "--", color="tab:orange", lw=1.6, label=lab, zorder=3)
     ax.set_ylabel(r"$1-\phi_0 h/\gamma$")
-    lo = min(1.0, float(res.gap.min()))
-    hi = float(res.gap.max())
+    shown = res.gap if res.gap_target is None else np.concatenate([res.gap, res.gap_target])
+    lo = min(1.0, float(shown.min()))
+    hi = float(shown.max())
     pad = 0.08 * (hi - lo) + 1e-3
     ax.set_ylim(lo - pad, hi + 2.2 * pad)
     ax.legend(loc="best", fontsize=7, ncol=1, framealpha=0.85, edgecolor="none")
