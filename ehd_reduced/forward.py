@@ -25,8 +25,12 @@ Methods (``method=``):
 ``"ivp"``
     scipy.integrate.solve_ivp (DOP853) from outlet to inlet; an independent check.
 ``"auto"``
-    ``"chebyshev"`` for numbers and callables, ``"hermite-simpson"`` for samples;
-    if the first fails to converge, ``"ivp"`` is tried.
+    ``"hermite-simpson"`` on the output grid with its Richardson error control,
+    for every kind of input: measured with ``python -m ehd_reduced bench``, it
+    reaches 1e-12 in about the time the paper's scheme needs for 1e-6 at
+    n = 1001, where the dense Chebyshev Newton solves cost more. If it fails
+    to converge (a front too steep for the grid), ``"ivp"`` is tried and the
+    message says so.
 
 The result is a frozen :class:`ForwardResult`.
 """
