@@ -119,7 +119,6 @@ def test_dolfinx_is_0_9():
     assert dolfinx.__version__.startswith("0.9."), dolfinx.__version__
 
 
-@pytest.mark.slow
 def test_mumps_solution_same_on_one_and_two_ranks():
     """One and two ranks give the same MUMPS solution norm (1e-10 relative).
 
