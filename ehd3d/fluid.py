@@ -1,0 +1,210 @@
+"""Steady incompressible Navier-Stokes in the deformed channel (ALE).
+
+Taylor-Hood Q2/Q1 on quadrilaterals or hexahedra. Weak form (mm, Pa, s):
+
+    mu (grad u, grad v) + rho (grad(u) u, v) - (p, div v) - (q, div u)
+      + p_in <n, v>_inlet + p0 <n, v>_outlet + Nitsche-Robin slip terms = 0,
+
+so the inlet and outlet carry the traction -p n + mu du/dn = -p_ext n (fully
+developed flow) and p_in is the unknown inlet pressure that makes the flux
+exactly Q. Walls: no slip on the interface (steady: the wall does not move)
+and on the fluid side walls; on the bottom wall no penetration (u_y = 0,
+strong) and Navier slip u_t = b du_t/dy for the tangential components,
+imposed with the Nitsche form of Juntunen & Stenberg (Math. Comp. 78, 2009)
+for the Robin condition b du_t/dn + u_t = 0 (n outward):
+
+    + <mu/(b + g h) u_t, v_t> - <mu g h/(b + g h) du_t/dn, v_t>
+    - <mu g h/(b + g h) u_t, dv_t/dn> - <mu b g h/(b + g h) du_t/dn, dv_t/dn>,
+
+with h the wall-normal cell size and g a small constant: no division by b,
+b = 0 gives Nitsche's no-slip and b -> infinity free slip. On a symmetry plane
+z = 0, u_z = 0 and the rest is natural.
+
+The flux constraint is met exactly in every Newton step: with one LU
+factorisation of the Jacobian J, solve J d1 = -R and J d2 = -dR/dp_in, then
+choose the step in p_in so that the flux of u + d1 + lambda d2 is Q (the flux
+is linear in u).
+"""
+from __future__ import annotations
+
+import numpy as np
+import ufl
+from basix.ufl import element, mixed_element
+from dolfinx import fem
+from dolfinx.fem.petsc import assemble_matrix, assemble_vector, set_bc
+from petsc4py import PETSc
+
+NITSCHE_GAMMA = 0.02  # penalty 1/(gamma h) = 50/h for Q2 in the no-slip limit
+
+
+class Fluid:
+    """The fluid part: spaces, forms, boundary conditions and a flux-constrained Newton solver.
+
+    Parameters
+    ----------
+    msh : the fluid (sub)mesh, coordinates in mm.
+    facets : dict of facet arrays from :func:`ehd3d.regions.boundary_facets`.
+    mu : viscosity (Pa s); rho : density (kg/m^3), scaled inside.
+    p0 : outlet pressure (Pa).
+    flux : target flux through the inlet (mm^2/s in 2D, mm^3/s in 3D).
+    slip : callable of x (mm) -> slip length b (mm), or None for no slip.
+    inertia : keep the convective term.
+    """
+
+    def __init__(self, msh, facets, *, mu, rho, p0, flux, slip=None, inertia=True, symmetric=False,
+                 log=print):
+        from .units import density
+        self.msh = msh
+        self.log = log
+        self.comm = msh.comm
+        tdim = msh.topology.dim
+        self.tdim = tdim
+        fdim = tdim - 1
+        gdim = msh.geometry.dim
+        cell = msh.basix_cell()
+        self.W = fem.functionspace(msh, mixed_element([element("Lagrange", cell, 2, shape=(gdim,)),
+                                                       element("Lagrange", cell, 1)]))
+        self.V, self.V_to_W = self.W.sub(0).collapse()
+        self.w = fem.Function(self.W)
+        self.p_in = fem.Constant(msh, PETSc.ScalarType(0.0))
+        self.p0 = fem.Constant(msh, PETSc.ScalarType(p0))
+        self.flux_target = float(flux)
+        tags = {"inlet": 1, "outlet": 2, "bottom": 3, "interface": 4, "side": 5, "symmetry": 6}
+        from .regions import facet_tags
+        self.facets = facets
+        self.ft = facet_tags(msh, {k: v for k, v in facets.items() if k in tags}, tags)
+        ds = ufl.Measure("ds", domain=msh, subdomain_data=self.ft)
+        u, p = ufl.split(self.w)
+        v, q = ufl.TestFunctions(self.W)
+        n = ufl.FacetNormal(msh)
+        mu_c = fem.Constant(msh, PETSc.ScalarType(mu))
+        rho_c = fem.Constant(msh, PETSc.ScalarType(density(rho) if inertia else 0.0))
+        F = (mu_c * ufl.inner(ufl.grad(u), ufl.grad(v)) * ufl.dx
+             + rho_c * ufl.inner(ufl.grad(u) * u, v) * ufl.dx
+             - p * ufl.div(v) * ufl.dx - q * ufl.div(u) * ufl.dx
+             + self.p_in * ufl.inner(n, v) * ds(1) + self.p0 * ufl.inner(n, v) * ds(2))
+        # wall-normal cell size: a DG0 field, updated when the mesh moves
+        self.h = fem.Function(fem.functionspace(msh, ("DG", 0)))
+        self.update_cell_height()
+        if slip is not None:
+            Q1 = fem.functionspace(msh, ("Lagrange", 1))
+            self.b = fem.Function(Q1)
+            self.b.interpolate(lambda x: np.asarray(slip(x[0]), dtype=float))
+            P = ufl.Identity(gdim) - ufl.outer(n, n)
+            ut, vt = P * u, P * v
+            dut, dvt = P * (ufl.grad(u) * n), P * (ufl.grad(v) * n)
+            gh = NITSCHE_GAMMA * self.h
+            den = self.b + gh
+            F += mu_c * (ufl.inner(ut, vt) / den - gh / den * (ufl.inner(dut, vt) + ufl.inner(ut, dvt))
+                         - self.b * gh / den * ufl.inner(dut, dvt)) * ds(3)
+            bottom_bc_components = [1]
+        else:
+            self.b = None
+            bottom_bc_components = list(range(gdim))
+        self.F = F
+        dw = ufl.TrialFunction(self.W)
+        self.J = ufl.derivative(F, self.w, dw)
+        self.F_form = fem.form(F)
+        self.J_form = fem.form(self.J)
+        self.dF_dpin = fem.form(ufl.inner(n, v) * ds(1))
+        self.flux_form = fem.form(-ufl.inner(n, v) * ds(1))  # c . w = inlet flux
+        # Dirichlet conditions, all homogeneous
+        bcs = []
+        zero = lambda: fem.Constant(msh, PETSc.ScalarType(0.0))
+        walls = [facets["interface"]] + ([facets["side"]] if tdim == 3 else [])
+        for comp in range(gdim):
+            Vc, _ = self.W.sub(0).sub(comp).collapse()
+            for fs in walls:
+                dofs = fem.locate_dofs_topological(self.W.sub(0).sub(comp), fdim, fs)
+                bcs.append(fem.dirichletbc(zero(), dofs, self.W.sub(0).sub(comp)))
+        for comp in bottom_bc_components:
+            dofs = fem.locate_dofs_topological(self.W.sub(0).sub(comp), fdim, facets["bottom"])
+            bcs.append(fem.dirichletbc(zero(), dofs, self.W.sub(0).sub(comp)))
+        if tdim == 3 and symmetric:
+            dofs = fem.locate_dofs_topological(self.W.sub(0).sub(2), fdim, facets["symmetry"])
+            bcs.append(fem.dirichletbc(zero(), dofs, self.W.sub(0).sub(2)))
+        self.bcs = bcs
+        self.ksp = PETSc.KSP().create(self.comm)
+        self.ksp.setType("preonly")
+        self.ksp.getPC().setType("lu")
+        self.ksp.getPC().setFactorSolverType("mumps")
+        self.ksp.setOptionsPrefix("fluid_")
+        self.ksp.setFromOptions()
+        self.c = None
+        self.stats = dict(newton_iterations=0, factorisations=0, assembly_s=0.0, solve_s=0.0)
+
+    @property
+    def dofs(self) -> int:
+        im = self.W.dofmap.index_map
+        return im.size_global * self.W.dofmap.index_map_bs
+
+    def update_cell_height(self):
+        """DG0 wall-normal (y) extent of each cell, from the current geometry."""
+        x = self.msh.geometry.x
+        dm = self.msh.geometry.dofmap
+        ys = x[dm, 1]
+        n_local = self.msh.topology.index_map(self.tdim).size_local + self.msh.topology.index_map(self.tdim).num_ghosts
+        hv = ys.max(axis=1) - ys.min(axis=1)
+        self.h.x.array[:n_local] = hv[:n_local]
+        self.h.x.scatter_forward()
+
+    def flux(self, vec) -> float:
+        return self.c.dot(vec)
+
+    def solve(self, p_in_guess: float, rtol=1e-10, max_iter=25):
+        """Newton's method with the exact flux constraint; returns the number of iterations."""
+        import time
+        self.update_cell_height()
+        if self.c is not None:
+            self.c.destroy()
+        self.c = assemble_vector(self.flux_form)  # on the current (moved) geometry
+        self.c.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        self.p_in.value = p_in_guess
+        x = self.w.x.petsc_vec
+        for it in range(1, max_iter + 1):
+            t0 = time.perf_counter()
+            A = assemble_matrix(self.J_form, bcs=self.bcs)
+            A.assemble()
+            R = assemble_vector(self.F_form)
+            R.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+            set_bc(R, self.bcs, x, -1.0)  # R = -(0 - x) at Dirichlet dofs: keeps them at 0
+            B = assemble_vector(self.dF_dpin)
+            B.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+            set_bc(B, self.bcs)
+            t1 = time.perf_counter()
+            self.ksp.setOperators(A)
+            d1, d2 = A.createVecRight(), A.createVecRight()
+            R.scale(-1.0)
+            B.scale(-1.0)
+            self.ksp.solve(R, d1)
+            self.ksp.solve(B, d2)
+            self.stats["factorisations"] += 1
+            t2 = time.perf_counter()
+            c2 = self.flux(d2)
+            lam = (self.flux_target - self.flux(x) - self.flux(d1)) / c2
+            x.axpy(1.0, d1)
+            x.axpy(lam, d2)
+            x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+            self.p_in.value = float(self.p_in.value) + lam
+            step = d1.copy()
+            step.axpy(lam, d2)
+            size = step.norm(PETSc.NormType.NORM_INFINITY)
+            scale = max(x.norm(PETSc.NormType.NORM_INFINITY), 1e-300)
+            for v in (A, R, B, d1, d2, step):
+                v.destroy()
+            self.stats["assembly_s"] += t1 - t0
+            self.stats["solve_s"] += t2 - t1
+            self.stats["newton_iterations"] += 1
+            if size <= rtol * scale:
+                return it
+        raise RuntimeError(f"fluid Newton did not converge in {max_iter} iterations (last relative step "
+                           f"{size / scale:.2e})")
+
+    def interface_reaction(self):
+        """Force on the fluid's interface dofs: the residual without the interface
+        Dirichlet rows, R_i = int (sigma n_f) . phi_i; the layer feels -R_i."""
+        R = assemble_vector(self.F_form)
+        R.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        arr = R.array.copy()  # owned entries
+        R.destroy()
+        return arr

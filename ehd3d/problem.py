@@ -1,0 +1,224 @@
+"""The coupled problem: fluid and layer on the two parts of one conforming mesh.
+
+Phases: :meth:`FSIProblem.setup` (submeshes, spaces, forms, the layer's LU
+factorisation, interface maps) and :meth:`FSIProblem.solve` (the coupling loop).
+
+Coupling (partitioned, Dirichlet-Neumann on the interface displacement d):
+
+1. move the fluid mesh: every fluid node under interface point (x, z) moves by
+   (y / H) d(x, z) (a slit needs no more than this extension);
+2. solve Navier-Stokes on the moved mesh with the flux fixed (:mod:`ehd3d.fluid`);
+3. the fluid's residual at its interface dofs is the force of the layer on the
+   fluid; minus that is the nodal load on the layer (pressure and viscous
+   traction of the deformed interface, consistent with the discrete fluid
+   equations, so the forces balance exactly);
+4. solve the layer (factorised once) and read d_out at the interface vertices;
+5. IQN-ILS (or Aitken) gives the next d from (d, d_out); stop when
+   |d_out - d| / |d_out| < tolerance.
+
+Started from the reduced model's interface displacement this needs a handful of
+iterations; every iteration prints one line (rank 0).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from dolfinx import fem
+from dolfinx import mesh as dmesh
+
+from . import interface as itf
+from .coupling import accelerator
+from .fluid import Fluid
+from .regions import boundary_facets
+from .solid import Solid
+
+
+@dataclass
+class Physics:
+    """Physical data in solver units (mm, Pa, s)."""
+
+    L: float  # half length (mm)
+    H: float  # channel height (mm)
+    mu: float  # Pa s
+    rho: float  # kg/m^3
+    E: float  # Pa
+    nu: float
+    p0: float  # outlet pressure (Pa)
+    flux: float  # inlet flux: mm^2/s (2D) or mm^3/s (3D, of the mesh's part of the span)
+    W: float | None = None  # half width (mm), 3D
+    symmetric: bool = False
+    slip: object = None  # callable x (mm) -> b (mm), or None
+    inertia: bool = True
+    layer_ends: str = "rollers"
+    layer_sides: str = "free"
+    formulation: str = "mixed"
+
+
+class CouplingError(RuntimeError):
+    def __init__(self, msg, history):
+        super().__init__(msg)
+        self.history = history
+
+
+@dataclass
+class Result:
+    converged: bool
+    iterations: int
+    history: list
+    x_if: np.ndarray  # interface vertex coordinates (N, gdim), canonical order
+    d_if: np.ndarray  # interface displacement (N, gdim)
+    p_in: float
+    times: dict = field(default_factory=dict)
+
+
+class FSIProblem:
+    def __init__(self, msh, cell_tags, phys: Physics, *, fluid_id=1, solid_id=2, log=None):
+        self.parent = msh
+        self.cell_tags = cell_tags
+        self.phys = phys
+        self.ids = (fluid_id, solid_id)
+        self.comm = msh.comm
+        self.rank = self.comm.rank
+        self.log = log or (lambda *a: print(*a, flush=True) if self.rank == 0 else None)
+        self.times = {}
+
+    # ------------------------------------------------------------ setup
+    def setup(self):
+        t0 = time.perf_counter()
+        ph = self.phys
+        tdim = self.parent.topology.dim
+        self.tdim = tdim
+        self.fmesh, self.fcells, _, _ = dmesh.create_submesh(self.parent, tdim, self.cell_tags.find(self.ids[0]))
+        self.smesh, self.scells, _, _ = dmesh.create_submesh(self.parent, tdim, self.cell_tags.find(self.ids[1]))
+        ff = boundary_facets(self.fmesh, L=ph.L, H=ph.H, W=ph.W, symmetric=ph.symmetric, part="fluid")
+        sf = boundary_facets(self.smesh, L=ph.L, H=ph.H, W=ph.W, symmetric=ph.symmetric, part="solid")
+        for name, fs in list(ff.items()) + list(sf.items()):
+            n = self.comm.allreduce(len(fs))
+            if n == 0:
+                raise RuntimeError(f"mesh has no '{name}' facets: check the geometry (L = {ph.L}, H = {ph.H} mm)")
+        self.times["submesh_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self.fluid = Fluid(self.fmesh, ff, mu=ph.mu, rho=ph.rho, p0=ph.p0, flux=ph.flux, slip=ph.slip,
+                           inertia=ph.inertia, symmetric=ph.symmetric)
+        self.times["fluid_setup_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self.solid = Solid(self.smesh, sf, E=ph.E, nu=ph.nu, ends=ph.layer_ends, sides=ph.layer_sides,
+                           symmetric=ph.symmetric, formulation=ph.formulation)
+        self.times["solid_setup_factorise_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self._interface_maps(ff, sf)
+        self.times["interface_maps_s"] = time.perf_counter() - t0
+        return self
+
+    def _interface_maps(self, ff, sf):
+        gdim = self.parent.geometry.dim
+        self.gdim = gdim
+        axes = (0, 2) if self.tdim == 3 else (0,)
+        self.axes = axes
+        fdim = self.tdim - 1
+        # (a) layer interface vertices: a Q1 vector space on the solid mesh
+        self.S1 = fem.functionspace(self.smesh, ("Lagrange", 1, (gdim,)))
+        self.s1 = fem.Function(self.S1)
+        dofs = fem.locate_dofs_topological(self.S1, fdim, sf["interface"])
+        n_owned = self.S1.dofmap.index_map.size_local
+        dofs = dofs[dofs < n_owned]
+        coords = self.S1.tabulate_dof_coordinates()[dofs]
+        k = itf.keys(coords, axes)
+        self.if_keys, self.x_if = itf.allgather_table(self.comm, k, coords[:, :gdim])
+        self.s1_owned = dofs
+        self.s1_rows = itf.lookup(self.if_keys, k, "layer interface")
+        # (b) fluid geometry nodes -> interface column
+        X = self.fmesh.geometry.x
+        self.X0 = X.copy()
+        self.f_rows = itf.lookup(self.if_keys, itf.keys(X, axes), "fluid mesh motion")
+        # (c) fluid interface velocity dofs -> layer interface displacement dofs, per component
+        W = self.fluid.W
+        n_owned_W = W.dofmap.index_map.size_local * W.dofmap.index_map_bs
+        Sd = self.solid.U
+        n_owned_S = self.solid.S.dofmap.index_map.size_local * self.solid.S.dofmap.index_map_bs
+        self.transfer = []
+        for c in range(gdim):
+            Vc, _ = W.sub(0).sub(c).collapse()
+            wd, vd = fem.locate_dofs_topological((W.sub(0).sub(c), Vc), fdim, ff["interface"])
+            keep = wd < n_owned_W
+            fk = itf.keys(Vc.tabulate_dof_coordinates()[vd[keep]], axes)
+            Sc, _ = Sd.sub(c).collapse()
+            sd, scd = fem.locate_dofs_topological((Sd.sub(c), Sc), fdim, sf["interface"])
+            keep_s = sd < n_owned_S
+            sk = itf.keys(Sc.tabulate_dof_coordinates()[scd[keep_s]], axes)
+            self.transfer.append((wd[keep], fk, sd[keep_s], sk))
+
+    # ------------------------------------------------------------ pieces
+    def move_fluid(self, d):
+        """Fluid nodes follow the interface: X = X0 + (y0 / H) d(column)."""
+        X = self.fmesh.geometry.x
+        frac = self.X0[:, 1] / self.phys.H
+        X[:, : self.gdim] = self.X0[:, : self.gdim] + frac[:, None] * d[self.f_rows]
+
+    def layer_load(self):
+        """Nodal forces on the layer's interface dofs from the fluid's residual."""
+        R = self.fluid.interface_reaction()
+        forces_dofs, forces_vals = [], []
+        for wd, fk, sd, sk in self.transfer:
+            tk, tv = itf.allgather_table(self.comm, fk, -R[wd])
+            rows = itf.lookup(tk, sk, "force transfer")
+            forces_dofs.append(sd)
+            forces_vals.append(tv[rows])
+        return np.concatenate(forces_dofs), np.concatenate(forces_vals)
+
+    def interface_displacement(self):
+        self.s1.interpolate(self.solid.sol.sub(0) if self.solid.formulation == "mixed" else self.solid.sol)
+        bs = self.gdim
+        vals = self.s1.x.array.reshape(-1, bs)[self.s1_owned]
+        d = np.zeros((self.x_if.shape[0], bs))
+        k = itf.keys(self.S1.tabulate_dof_coordinates()[self.s1_owned], self.axes)
+        tk, tv = itf.allgather_table(self.comm, k, vals)
+        d[itf.lookup(self.if_keys, tk, "interface displacement")] = tv
+        return d
+
+    def evaluate(self, d, p_in_guess):
+        """One pass of the fixed-point map: d -> d_out."""
+        t0 = time.perf_counter()
+        self.move_fluid(d)
+        its = self.fluid.solve(p_in_guess)
+        t1 = time.perf_counter()
+        dofs, f = self.layer_load()
+        self.solid.solve(dofs, f)
+        d_out = self.interface_displacement()
+        t2 = time.perf_counter()
+        self.times["fluid_s"] = self.times.get("fluid_s", 0.0) + t1 - t0
+        self.times["solid_and_transfer_s"] = self.times.get("solid_and_transfer_s", 0.0) + t2 - t1
+        return d_out, its
+
+    # ------------------------------------------------------------ solve
+    def solve(self, d0=None, p_in0=None, *, tolerance=1e-8, max_iterations=30, coupling="iqn-ils"):
+        """Coupling iterations from the interface displacement d0 (N x gdim, canonical order)."""
+        t_start = time.perf_counter()
+        N = self.x_if.shape[0]
+        d = np.zeros((N, self.gdim)) if d0 is None else np.array(d0, dtype=float).reshape(N, self.gdim)
+        p_in = self.phys.p0 if p_in0 is None else float(p_in0)
+        acc = accelerator(coupling)
+        history = []
+        for k in range(1, max_iterations + 1):
+            d_out, its = self.evaluate(d, p_in)
+            p_in = float(self.fluid.p_in.value)
+            r = d_out - d
+            res = float(np.linalg.norm(r) / max(np.linalg.norm(d_out), 1e-300))
+            history.append(dict(iteration=k, residual=res, newton=its, p_in=p_in,
+                                elapsed_s=time.perf_counter() - t_start))
+            self.log(f"coupling {k:3d}  residual {res:.3e}  newton {its}  p_in {p_in:.6g} Pa  "
+                     f"elapsed {time.perf_counter() - t_start:.1f} s")
+            if not np.isfinite(res):
+                raise CouplingError(f"coupling residual is not finite at iteration {k}", history)
+            if res < tolerance:
+                self.d = d_out
+                self.move_fluid(d_out)
+                return Result(True, k, history, self.x_if, d_out, p_in, dict(self.times))
+            if k >= 4 and res > 10 * history[0]["residual"]:
+                raise CouplingError(f"coupling diverges: residual {res:.2e} at iteration {k} vs "
+                                    f"{history[0]['residual']:.2e} at the first", history)
+            d = acc.step(d.ravel(), d_out.ravel()).reshape(N, self.gdim)
+        raise CouplingError(f"coupling did not reach {tolerance:g} in {max_iterations} iterations "
+                            f"(last residual {history[-1]['residual']:.2e})", history)

@@ -1,0 +1,28 @@
+"""Small structured meshes for the ehd3d unit tests (the scenes use geo's meshes).
+
+A rectangle (2D) or box (3D) of nx x (ny_f + ny_s) [x nz] cells whose rows are
+mapped so that the first ny_f rows fill the fluid 0 <= y <= H and the rest the
+layer H <= y <= H + Delta(x); cell tag 1 = fluid, 2 = layer. Lengths in mm.
+"""
+import numpy as np
+from dolfinx import mesh as dmesh
+from mpi4py import MPI
+
+
+def slab(L, H, delta, nx, ny_f, ny_s, *, W=None, nz=0, comm=MPI.COMM_WORLD):
+    n = ny_f + ny_s
+    if W is None:
+        msh = dmesh.create_rectangle(comm, [[-L, 0.0], [L, float(n)]], [nx, n], dmesh.CellType.quadrilateral)
+    else:
+        msh = dmesh.create_box(comm, [[-L, 0.0, 0.0], [L, float(n), W]], [nx, n, nz], dmesh.CellType.hexahedron)
+    x = msh.geometry.x
+    eta = x[:, 1].copy()
+    d = np.asarray(delta(x[:, 0]), dtype=float) * np.ones_like(eta)
+    x[:, 1] = np.where(eta <= ny_f + 1e-12, H * eta / ny_f, H + d * (eta - ny_f) / ny_s)
+    tdim = msh.topology.dim
+    msh.topology.create_connectivity(tdim, 0)
+    nc = msh.topology.index_map(tdim).size_local + msh.topology.index_map(tdim).num_ghosts
+    mid = dmesh.compute_midpoints(msh, tdim, np.arange(nc, dtype=np.int32))
+    tags = np.where(mid[:, 1] < H, 1, 2).astype(np.int32)
+    ct = dmesh.meshtags(msh, tdim, np.arange(nc, dtype=np.int32), tags)
+    return msh, ct
