@@ -77,9 +77,6 @@ ehd_backend() {
     fi
 }
 
-ehd_rootfs() { printf '%s/rootfs-%s\n' "$ehd_cache_root" "$(ehd_env_hash)"; }
-ehd_image() { printf 'ehd-shape-env:%s\n' "$(ehd_env_hash)"; }
-
 # Names of the host variables that a command in the environment inherits.
 ehd_passthrough_vars() {
     compgen -e | grep -E '^(CI|TZ|(EHD|OMPI|PRTE|OMP|OPENBLAS|PYTEST|HYPOTHESIS)_.*|PMIX_MCA_.*)$' || true
