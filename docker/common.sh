@@ -29,20 +29,23 @@ ehd_die() {
     exit 1
 }
 
-# The package names of packages.txt, comments and blank lines dropped.
+# The package names of packages.txt (or of the list FILE), comments and
+# blank lines dropped.
 ehd_packages() {
-    sed -e 's/#.*//' -e 's/[[:space:]]//g' "$ehd_packages_file" | grep -v '^$'
+    sed -e 's/#.*//' -e 's/[[:space:]]//g' "${1:-$ehd_packages_file}" | grep -v '^$'
 }
 
 ehd_arch() { dpkg --print-architecture 2>/dev/null || uname -m; }
 
 # 16 hex digits naming this environment: the recipe version, suite,
-# architecture, the sorted package list and the install script.
+# architecture, the sorted package list and the install script, read from
+# docker/ or from DIR if given (the copies a build installs from).
 ehd_env_hash() {
+    local dir=${1:-$ehd_docker_dir}
     {
         printf 'recipe %s\nsuite %s\narch %s\n' "$ehd_recipe_version" "$ehd_suite" "$(ehd_arch)"
-        ehd_packages | LC_ALL=C sort -u
-        cat "$ehd_docker_dir/install-packages"
+        ehd_packages "$dir/packages.txt" | LC_ALL=C sort -u
+        cat "$dir/install-packages"
     } | sha256sum | cut -c1-16
 }
 
