@@ -1,0 +1,27 @@
+"""``python -m ehd3d``: run a scene (under mpirun), or the benchmark.
+
+    mpirun -n 2 python3 -m ehd3d run scenes/fig3b-table1-2d.toml --level coarse --out results/fig3b-2d
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m ehd3d", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="solve one scene and write its outputs")
+    r.add_argument("scene", help="scene TOML file")
+    r.add_argument("--level", default=None, help="mesh level (default: the scene's)")
+    r.add_argument("--out", required=True, help="output directory")
+    args = ap.parse_args(argv)
+    if args.cmd == "run":
+        from .run import run
+        try:
+            info = run(args.scene, args.out, level=args.level)
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        return 0 if info["converged"] else 1
+    return 2

@@ -1,0 +1,330 @@
+"""Scene runner: scene file -> geo mesh -> coupled solve -> outputs in DIR.
+
+Outputs (only what the scene asks for):
+
+* ``gap_midplane.csv``: columns ``x`` (the reduced model's x = x*/(kappa L), in
+  [-1/kappa, 1/kappa]), ``gap_3d`` (at z = 0 in 3D), ``gap_reduced`` (ehd_reduced
+  on the same xi, b and p0_bar);
+* ``gap_spanwise.csv`` (3D, ``[output] spanwise``): ``z`` (z*/L), ``gap_3d`` at x = 0;
+* ``run.json``: the resolved scene, versions, git commit, ranks, dofs, cells,
+  coupling history, time per phase, wall time, peak memory, converged;
+* ``fields/fluid.bp``, ``fields/solid.bp`` (``[output] fields``): VTX files of
+  velocity, pressure and the layer's displacement on the deformed configuration;
+* ``gap.png`` and ``layer.png`` (``[output] png``).
+
+Every file is written under a temporary name and renamed, and ``run.json`` is
+written last; a killed run leaves no ``run.json``, a failed one a ``run.json``
+with ``"converged": false`` and the reason, and the command exits non-zero.
+"""
+from __future__ import annotations
+
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import units
+
+
+def _git_commit():
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parents[1],
+                              capture_output=True, text=True, timeout=10).stdout.strip() or None
+    except Exception:
+        return None
+
+
+def _versions():
+    import dolfinx
+    import ehd_reduced
+    from petsc4py import PETSc
+    v = dict(dolfinx=dolfinx.__version__, petsc=".".join(map(str, PETSc.Sys.getVersion())),
+             ehd=ehd_reduced.__version__, python=sys.version.split()[0])
+    try:
+        import gmsh
+        v["gmsh"] = gmsh.__version__
+    except Exception:
+        v["gmsh"] = None
+    return v
+
+
+def _atomic_text(path: Path, text: str):
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)
+
+
+def _csv(path: Path, header, cols):
+    lines = [",".join(header)] + [",".join(f"{v:.12g}" for v in row) for row in zip(*cols)]
+    _atomic_text(path, "\n".join(lines) + "\n")
+
+
+def physics_of(scene):
+    """ehd3d.problem.Physics (mm, Pa, s) from a geo scene (SI)."""
+    from .problem import Physics
+    H = units.length(scene.H)
+    L = units.length(scene.L)
+    W = None if scene.W is None else units.length(scene.W)
+    if scene.dimension == 2:
+        flux = units.flow_per_width(scene.Q)
+    else:
+        span = W if scene.symmetry else 2 * W
+        flux = units.flow_per_width(scene.Q) * span
+    slip = None
+    if scene.has_slip:
+        slip = lambda x_mm: scene.b_over_H(np.asarray(x_mm) * units.MM) * H
+    b = scene.boundary
+    return Physics(L=L, H=H, mu=scene.mu, rho=scene.rho, E=scene.E, nu=scene.nu, p0=scene.p0, flux=flux, W=W,
+                   symmetric=bool(scene.symmetry) if scene.dimension == 3 else False, slip=slip,
+                   inertia=scene.solver.inertia, layer_ends=b.layer_ends,
+                   layer_sides=b.layer_sides or "free")
+
+
+def run(scene_path, out_dir, level=None, comm=None, overrides=None):
+    """Run one scene; returns the run.json dictionary (on every rank)."""
+    from mpi4py import MPI
+
+    import geo
+    from .problem import CouplingError, FSIProblem
+
+    comm = MPI.COMM_WORLD if comm is None else comm
+    rank = comm.rank
+    log = (lambda *a: print(*a, flush=True)) if rank == 0 else (lambda *a: None)
+    t_start = time.perf_counter()
+    times = {}
+    scene = geo.load(scene_path)  # validated before any mesh is built
+    level = level or scene.mesh.level
+    out = Path(out_dir)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        stale = out / "run.json"
+        if stale.exists():
+            stale.unlink()  # a new run: nothing may look complete until it is
+    comm.barrier()
+    t0 = time.perf_counter()
+    design = scene.design()
+    times["reduced_design_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    geom = geo.build(scene, level=level, comm=comm)
+    times["mesh_s"] = time.perf_counter() - t0
+    if abs(geom.length_scale - units.MM) > 1e-15:
+        raise RuntimeError(f"ehd3d works in mm; the mesh's unit is {geom.unit!r}")
+    phys = physics_of(scene)
+    log(f"ehd3d: {Path(scene_path).name} level {level}: {scene.dimension}D, ranks {comm.size}, "
+        f"p0 = {phys.p0:.6g} Pa, flux = {phys.flux:.6g} mm^{scene.dimension}/s")
+    t0 = time.perf_counter()
+    pb = FSIProblem(geom.mesh, geom.cell_tags, phys, fluid_id=geo.tags.FLUID, solid_id=geo.tags.SOLID,
+                    log=log).setup()
+    times["setup_s"] = time.perf_counter() - t0
+    log(f"ehd3d: dofs fluid {pb.fluid.dofs}, solid {pb.solid.dofs}; interface points {pb.x_if.shape[0]}")
+    # start from the reduced model (same xi, b, p0_bar)
+    t0 = time.perf_counter()
+    red = design.forward
+    times["reduced_solve_s"] = red.wall_time_s
+    kL = scene.kappa * phys.L
+    xr = pb.x_if[:, 0] / kL
+    g_red_if = red.gap_at(np.clip(xr, red.x[0], red.x[-1]))
+    d0 = np.zeros_like(pb.x_if)
+    d0[:, 1] = (g_red_if - 1.0) * phys.H
+    p_in0 = float(red.p[0]) * scene.system.pressure_scale
+    sv = scene.solver
+    result, error = None, None
+    try:
+        result = pb.solve(d0, p_in0, tolerance=sv.tolerance, max_iterations=sv.max_iterations, coupling=sv.coupling)
+        history = result.history
+    except (CouplingError, RuntimeError) as exc:
+        error = str(exc)
+        history = getattr(exc, "history", [])
+        log(f"ehd3d: FAILED: {error}")
+    times["coupling_s"] = time.perf_counter() - t0
+    times.update({f"phase_{k}": v for k, v in pb.times.items()})
+    info = dict(scene=scene.to_dict(), scene_file=str(scene_path), level=level, versions=_versions(),
+                git_commit=_git_commit(), ranks=comm.size,
+                dofs=dict(fluid=pb.fluid.dofs, solid=pb.solid.dofs),
+                cells=geom.info.get("cells"), unit="mm (solver), SI in this file unless stated",
+                p0_Pa=phys.p0, flux=phys.flux, beta=scene.beta, phi0=design.phi0, p0_bar=design.p0_bar,
+                boundary=dict(layer_ends=phys.layer_ends, layer_sides=phys.layer_sides if scene.dimension == 3 else None,
+                              fluid_sides="no-slip" if scene.dimension == 3 else None,
+                              bottom="navier-slip" if phys.slip else "no-slip"),
+                coupling=dict(method=sv.coupling, tolerance=sv.tolerance, iterations=len(history),
+                              history=history),
+                fluid_stats=pb.fluid.stats, converged=error is None, error=error)
+    if result is not None:
+        info["p_in_Pa"] = result.p_in
+        info["pressure_drop_Pa"] = result.p_in - phys.p0
+        info["pressure_drop_reduced_Pa"] = float(red.pressure_drop) * scene.system.pressure_scale
+        t0 = time.perf_counter()
+        _write_outputs(scene, pb, result, red, out, info, comm)
+        times["output_s"] = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    info["peak_rss_mb"] = dict(max_rank=comm.allreduce(rss, op=MPI.MAX), sum=comm.allreduce(rss, op=MPI.SUM))
+    info["times_s"] = times
+    info["wall_time_s"] = time.perf_counter() - t_start
+    if rank == 0:
+        _atomic_text(out / "run.json", json.dumps(info, indent=1, default=float) + "\n")
+        log(f"ehd3d: {'converged' if error is None else 'FAILED'} in {info['wall_time_s']:.1f} s; wrote {out}")
+    return info
+
+
+def _write_outputs(scene, pb, result, red, out: Path, info, comm):
+    H = pb.phys.H
+    kL = scene.kappa * pb.phys.L
+    x_if, d_if = result.x_if, result.d_if
+    gap = 1.0 + d_if[:, 1] / H
+    if pb.tdim == 3:
+        zmin = np.abs(x_if[:, 2]).min()
+        mid = np.abs(np.abs(x_if[:, 2]) - zmin) < 1e-9
+        if not scene.symmetry and zmin > 1e-9:
+            raise RuntimeError("full-width mesh has no interface nodes at z = 0; use an even nz")
+    else:
+        mid = np.ones(x_if.shape[0], dtype=bool)
+    xm = x_if[mid, 0] / kL
+    order = np.argsort(xm)
+    xm, gm = xm[order], gap[mid][order]
+    gr = red.gap_at(np.clip(xm, red.x[0], red.x[-1]))
+    info["gap_difference"] = dict(max=float(np.abs(gm - gr).max()),
+                                  l2=float(np.sqrt(np.trapezoid((gm - gr) ** 2, xm) / (xm[-1] - xm[0]))))
+    if comm.rank == 0:
+        _csv(out / "gap_midplane.csv", ["x", "gap_3d", "gap_reduced"], [xm, gm, gr])
+    if pb.tdim == 3 and scene.output.spanwise:
+        xs0 = x_if[np.argmin(np.abs(x_if[:, 0])), 0]
+        col = np.abs(x_if[:, 0] - xs0) < 1e-9
+        zs = x_if[col, 2] / pb.phys.L
+        o = np.argsort(zs)
+        if comm.rank == 0:
+            _csv(out / "gap_spanwise.csv", ["z", "gap_3d"], [zs[o], gap[col][o]])
+        info["spanwise_at_x_mm"] = float(xs0)
+    if scene.output.fields:
+        _write_fields(pb, out, comm)
+    if scene.output.png and comm.rank == 0:
+        _gap_png(out / "gap.png", xm, gm, gr, scene, info)
+    if scene.output.png:
+        _layer_png(pb, out / "layer.png", comm)
+
+
+def _write_fields(pb, out: Path, comm):
+    from dolfinx import fem
+    from dolfinx.io import VTXWriter
+    fields = out / "fields"
+    tmp = out / f".fields.tmp"
+    if comm.rank == 0:
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+    comm.barrier()
+    gdim = pb.gdim
+    fl = pb.fluid
+    V1 = fem.functionspace(fl.msh, ("Lagrange", 1, (gdim,)))
+    Q1 = fem.functionspace(fl.msh, ("Lagrange", 1))
+    u = fem.Function(V1, name="velocity_mm_per_s")
+    p = fem.Function(Q1, name="pressure_Pa")
+    u.interpolate(fl.w.sub(0))
+    p.interpolate(fl.w.sub(1))
+    with VTXWriter(comm, str(tmp / "fluid.bp"), [u, p], engine="BP4") as w:
+        w.write(0.0)
+    S1 = pb.S1
+    d = fem.Function(S1, name="displacement_mm")
+    d.interpolate(pb.solid.sol.sub(0) if pb.solid.formulation == "mixed" else pb.solid.sol)
+    # the layer on its deformed configuration: move a copy of its geometry
+    X = pb.smesh.geometry.x
+    X0 = X.copy()
+    dv = fem.Function(fem.functionspace(pb.smesh, ("Lagrange", 1, (gdim,))))
+    dv.interpolate(d)
+    X[:, :gdim] += _nodal(pb.smesh, dv)
+    with VTXWriter(comm, str(tmp / "solid.bp"), [d], engine="BP4") as w:
+        w.write(0.0)
+    X[:] = X0
+    comm.barrier()
+    if comm.rank == 0:
+        shutil.rmtree(fields, ignore_errors=True)
+        os.replace(tmp, fields)
+    comm.barrier()
+
+
+def _nodal(msh, f):
+    """Values of a P1 vector function at the mesh's geometry nodes."""
+    V = f.function_space
+    bs = V.dofmap.index_map_bs
+    gd = msh.geometry.dofmap
+    fd = V.dofmap.list
+    vals = np.zeros((msh.geometry.x.shape[0], bs))
+    arr = f.x.array.reshape(-1, bs)
+    vals[gd.ravel()] = arr[fd.ravel()]
+    return vals
+
+
+def _gap_png(path: Path, xm, gm, gr, scene, info):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(7.0, 4.6))
+    FigureCanvasAgg(fig)
+    ax, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw=dict(height_ratios=[3, 1]))
+    label3 = "2D reference" if scene.dimension == 2 else "3D reference (z = 0)"
+    ax.plot(xm, gm, "o-", ms=3, label=label3)
+    ax.plot(xm, gr, "k--", label="reduced model")
+    ax.axhline(1.0, color="0.7", lw=0.8)
+    ax.set_ylabel("gap  $1 - \\phi_0 h/\\gamma$")
+    ax.legend()
+    ax.set_title(f"{Path(info['scene_file']).stem}, level {info['level']}: max |difference| "
+                 f"{info['gap_difference']['max']:.2e}")
+    ax2.plot(xm, gm - gr, "C3.-", ms=3)
+    ax2.set_ylabel("difference")
+    ax2.set_xlabel("x = x*/(kappa L)")
+    ax2.axhline(0.0, color="0.7", lw=0.8)
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".gap.", suffix=".png")
+    os.close(fd)
+    fig.savefig(tmp, dpi=120)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)
+
+
+def _layer_png(pb, path: Path, comm):
+    """pyvista picture of the deformed layer coloured by the vertical displacement (rank 0 gathers)."""
+    import pyvista
+    from dolfinx import plot
+    from dolfinx import fem
+    S1 = pb.S1
+    d = fem.Function(S1)
+    d.interpolate(pb.solid.sol.sub(0) if pb.solid.formulation == "mixed" else pb.solid.sol)
+    topo, ctypes, geom = plot.vtk_mesh(S1)
+    vals = d.x.array.reshape(-1, pb.gdim)
+    n_owned = S1.dofmap.index_map.size_local
+    parts = comm.gather((topo, ctypes, geom, vals, n_owned), root=0)
+    if comm.rank != 0:
+        return
+    import pyvista as pv
+    pv.OFF_SCREEN = True
+    blocks = []
+    for topo, ctypes, geom, vals, _ in parts:
+        g = pv.UnstructuredGrid(topo, ctypes, geom.copy())
+        pts = g.points
+        pts[:, :2] += 0.0
+        g.point_data["u_y (mm)"] = vals[:, 1]
+        # exaggerate y so the mm-thick layer is visible next to the 50 mm length
+        g.points[:, 1] = (geom[:, 1] + vals[:, 1]) * 10.0
+        if geom.shape[1] > 2 and pb.tdim == 2:
+            g.points[:, 2] = 0.0
+        blocks.append(g)
+    grid = blocks[0].merge(blocks[1:]) if len(blocks) > 1 else blocks[0]
+    pl = pv.Plotter(off_screen=True, window_size=(1200, 500))
+    pl.add_mesh(grid, scalars="u_y (mm)", cmap="viridis", show_edges=False)
+    pl.add_text("layer, deformed (y x 10), colour: u_y (mm)", font_size=10)
+    if pb.tdim == 2:
+        pl.view_xy()
+    else:
+        pl.view_isometric()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".layer.", suffix=".png")
+    os.close(fd)
+    pl.screenshot(tmp)
+    pl.close()
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)
