@@ -1,0 +1,74 @@
+"""The scene runner end to end: outputs, failure handling, invalid scenes."""
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.dolfinx
+pytest.importorskip("dolfinx")
+from mpi4py import MPI  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE_2D = ROOT / "scenes" / "fig3b-table1-2d.toml"
+
+
+def _shared_dir(tmp_path):
+    return Path(MPI.COMM_WORLD.bcast(str(tmp_path), root=0))
+
+
+@pytest.mark.mpi
+def test_2d_scene_runs_and_writes_its_outputs(tmp_path):
+    from ehd3d.run import run
+    out = _shared_dir(tmp_path) / "fig3b-2d"
+    info = run(SCENE_2D, out, level="coarse")
+    assert info["converged"] and info["coupling"]["iterations"] <= 8
+    hist = [h["residual"] for h in info["coupling"]["history"]]
+    assert hist[-1] < 1e-8
+    assert info["ranks"] == MPI.COMM_WORLD.size
+    if MPI.COMM_WORLD.rank == 0:
+        names = {p.name for p in out.iterdir()}
+        assert {"run.json", "gap_midplane.csv", "gap.png", "layer.png", "fields"} <= names
+        assert "gap_spanwise.csv" not in names  # 2D: nothing span-wise
+        with open(out / "gap_midplane.csv") as f:
+            rows = list(csv.DictReader(f))
+        assert list(rows[0]) == ["x", "gap_3d", "gap_reduced"]
+        x = np.array([float(r["x"]) for r in rows])
+        g3 = np.array([float(r["gap_3d"]) for r in rows])
+        gr = np.array([float(r["gap_reduced"]) for r in rows])
+        assert x[0] == pytest.approx(-5) and x[-1] == pytest.approx(5)
+        assert np.abs(g3 - gr).max() < 0.05  # coarse level; the validation bounds it properly
+        saved = json.loads((out / "run.json").read_text())
+        for key in ("scene", "versions", "git_commit", "dofs", "cells", "times_s", "wall_time_s", "peak_rss_mb"):
+            assert key in saved
+        assert saved["versions"]["dolfinx"].startswith("0.9")
+        assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary left
+
+
+def test_a_run_that_does_not_converge_fails_cleanly(tmp_path):
+    text = SCENE_2D.read_text().replace("max_iterations = 30", "max_iterations = 2")
+    assert "max_iterations = 2" in text
+    scene = tmp_path / "short.toml"
+    scene.write_text(text)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "ehd3d", "run", str(scene), "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 1, r.stderr
+    assert "did not reach" in r.stdout
+    info = json.loads((out / "run.json").read_text())
+    assert info["converged"] is False and "did not reach 1e-08 in 2 iterations" in info["error"]
+    assert not (out / "gap_midplane.csv").exists()
+
+
+def test_an_invalid_scene_fails_before_meshing(tmp_path):
+    scene = tmp_path / "bad.toml"
+    scene.write_text(SCENE_2D.read_text().replace("[solver]", "[solver]\nwobble = 3"))
+    r = subprocess.run([sys.executable, "-m", "ehd3d", "run", str(scene), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2
+    assert "wobble" in r.stderr and "bad.toml" in r.stderr
+    assert not (tmp_path / "o" / "run.json").exists()
