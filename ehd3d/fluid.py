@@ -31,7 +31,7 @@ import numpy as np
 import ufl
 from basix.ufl import element, mixed_element
 from dolfinx import fem
-from dolfinx.fem.petsc import assemble_matrix, assemble_vector, set_bc
+from dolfinx.fem.petsc import assemble_matrix, assemble_vector, create_matrix, set_bc
 from petsc4py import PETSc
 
 NITSCHE_GAMMA = 0.02  # penalty 1/(gamma h) = 50/h for Q2 in the no-slip limit
@@ -79,9 +79,14 @@ class Fluid:
         n = ufl.FacetNormal(msh)
         mu_c = fem.Constant(msh, PETSc.ScalarType(mu))
         rho_c = fem.Constant(msh, PETSc.ScalarType(density(rho) if inertia else 0.0))
-        F = (mu_c * ufl.inner(ufl.grad(u), ufl.grad(v)) * ufl.dx
-             + rho_c * ufl.inner(ufl.grad(u) * u, v) * ufl.dx
-             - p * ufl.div(v) * ufl.dx - q * ufl.div(u) * ufl.dx
+        # Quadrature degree 4: exact for the Q2 x Q2 viscous term on affine cells; UFL's own
+        # estimate (with the convective term and the non-affine geometry) is about twice that
+        # and made the Jacobian assembly ten times slower for no change in the answer at
+        # these Reynolds numbers (~1e-6).
+        dx = ufl.dx(domain=msh, metadata={"quadrature_degree": 4})
+        F = (mu_c * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx
+             + rho_c * ufl.inner(ufl.grad(u) * u, v) * dx
+             - p * ufl.div(v) * dx - q * ufl.div(u) * dx
              + self.p_in * ufl.inner(n, v) * ds(1) + self.p0 * ufl.inner(n, v) * ds(2))
         # wall-normal cell size: a DG0 field, updated when the mesh moves
         self.h = fem.Function(fem.functionspace(msh, ("DG", 0)))
@@ -131,6 +136,7 @@ class Fluid:
         self.ksp.setOptionsPrefix("fluid_")
         self.ksp.setFromOptions()
         self.c = None
+        self.A = None
         self.stats = dict(newton_iterations=0, factorisations=0, assembly_s=0.0, solve_s=0.0)
 
     @property
@@ -161,24 +167,38 @@ class Fluid:
         self.c.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         self.p_in.value = p_in_guess
         x = self.w.x.petsc_vec
+        d2 = None
+        last = np.inf
         for it in range(1, max_iter + 1):
             t0 = time.perf_counter()
-            A = assemble_matrix(self.J_form, bcs=self.bcs)
-            A.assemble()
+            # Chord Newton: the Jacobian is assembled and factorised on the first iteration
+            # (the mesh has moved), then reused while the steps shrink fast; at the
+            # Reynolds numbers here (~1e-6) they shrink by orders of magnitude per step.
+            refactor = d2 is None
+            if refactor:
+                if self.A is None:
+                    self.A = create_matrix(self.J_form)  # sparsity computed once
+                A = self.A
+                A.zeroEntries()
+                assemble_matrix(A, self.J_form, bcs=self.bcs)
+                A.assemble()
             R = assemble_vector(self.F_form)
             R.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
             set_bc(R, self.bcs, x, -1.0)  # R = -(0 - x) at Dirichlet dofs: keeps them at 0
-            B = assemble_vector(self.dF_dpin)
-            B.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-            set_bc(B, self.bcs)
             t1 = time.perf_counter()
-            self.ksp.setOperators(A)
-            d1, d2 = A.createVecRight(), A.createVecRight()
+            if refactor:
+                self.ksp.setOperators(self.A)
+                B = assemble_vector(self.dF_dpin)
+                B.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+                set_bc(B, self.bcs)
+                B.scale(-1.0)
+                d2 = self.A.createVecRight()
+                self.ksp.solve(B, d2)
+                B.destroy()
+                self.stats["factorisations"] += 1
+            d1 = self.A.createVecRight()
             R.scale(-1.0)
-            B.scale(-1.0)
             self.ksp.solve(R, d1)
-            self.ksp.solve(B, d2)
-            self.stats["factorisations"] += 1
             t2 = time.perf_counter()
             c2 = self.flux(d2)
             lam = (self.flux_target - self.flux(x) - self.flux(d1)) / c2
@@ -190,13 +210,18 @@ class Fluid:
             step.axpy(lam, d2)
             size = step.norm(PETSc.NormType.NORM_INFINITY)
             scale = max(x.norm(PETSc.NormType.NORM_INFINITY), 1e-300)
-            for v in (A, R, B, d1, d2, step):
+            for v in (R, d1, step):
                 v.destroy()
             self.stats["assembly_s"] += t1 - t0
             self.stats["solve_s"] += t2 - t1
             self.stats["newton_iterations"] += 1
             if size <= rtol * scale:
+                d2.destroy()
                 return it
+            if not refactor and size > 0.1 * last:
+                d2.destroy()
+                d2 = None  # slow contraction: a fresh Jacobian next time
+            last = size
         raise RuntimeError(f"fluid Newton did not converge in {max_iter} iterations (last relative step "
                            f"{size / scale:.2e})")
 
