@@ -15,6 +15,12 @@ def main(argv=None) -> int:
     r.add_argument("scene", help="scene TOML file")
     r.add_argument("--level", default=None, help="mesh level (default: the scene's)")
     r.add_argument("--out", required=True, help="output directory")
+    sub.add_parser("bench", help="cost and error per mesh level (see ehd3d.bench)", add_help=False)
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv and argv[0] == "bench":
+        from .bench import main as bench_main
+        return bench_main(argv[1:])
     args = ap.parse_args(argv)
     if args.cmd == "run":
         from .run import run
