@@ -15,6 +15,11 @@ def main(argv=None) -> int:
     r.add_argument("scene", help="scene TOML file")
     r.add_argument("--level", default=None, help="mesh level (default: the scene's)")
     r.add_argument("--out", required=True, help="output directory")
+    r.add_argument("--no-fields", action="store_true", help="skip the VTX field files")
+    r.add_argument("--no-png", action="store_true", help="skip the PNG pictures")
+    r.add_argument("--nu", type=float, help="override the layer's Poisson ratio (stability sweeps)")
+    r.add_argument("--flow-factor", type=float, help="flow rate over the design's, outlet pressure held")
+    r.add_argument("--thin-floor", type=float, help="override the mesh's thin-spot floor (fraction of max)")
     sub.add_parser("bench", help="cost and error per mesh level (see ehd3d.bench)", add_help=False)
     if argv is None:
         argv = sys.argv[1:]
@@ -25,7 +30,9 @@ def main(argv=None) -> int:
     if args.cmd == "run":
         from .run import run
         try:
-            info = run(args.scene, args.out, level=args.level)
+            ov = dict(fields=False if args.no_fields else None, png=False if args.no_png else None, nu=args.nu,
+                      flow_factor=args.flow_factor, thin_floor=args.thin_floor)
+            info = run(args.scene, args.out, level=args.level, overrides={k: v for k, v in ov.items() if v is not None})
         except (ValueError, FileNotFoundError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2

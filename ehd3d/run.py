@@ -89,8 +89,48 @@ def physics_of(scene):
                    layer_sides=b.layer_sides or "free")
 
 
+OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor")
+
+
+def _apply_overrides(scene, overrides):
+    """A scene with [output] and [mesh] settings replaced (the scene dataclasses are frozen)."""
+    import dataclasses
+    o = dict(overrides or {})
+    unknown = set(o) - set(OVERRIDES)
+    if unknown:
+        raise ValueError(f"unknown override(s) {sorted(unknown)}; allowed: {OVERRIDES}")
+    out = {k: o[k] for k in ("fields", "png") if o.get(k) is not None}
+    if out:
+        scene = dataclasses.replace(scene, output=dataclasses.replace(scene.output, **out))
+    if o.get("thin_floor") is not None:
+        scene = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, thin_floor=float(o["thin_floor"])))
+    return scene
+
+
+def _reduced_for(scene, design, nu=None, flow_factor=None):
+    """The reduced model on the design's layer and slip, with the run's material and flow.
+
+    A different nu changes lambda + 2G and so phi0; a flow rate q Q changes phi0 by q
+    and, with p0* held, p0_bar by 1/q. Returns (ForwardResult, pressure scale in Pa)."""
+    import ehd_reduced as er
+    sysm = scene.system
+    q = 1.0 if flow_factor is None else float(flow_factor)
+    sys2 = sysm.with_(nu=sysm.nu if nu is None else float(nu), Q=sysm.Q * q)
+    phi0 = design.phi0 * (sysm.M / sys2.M) * q
+    p0_bar = design.p0_bar / q
+    if nu is None and flow_factor is None:
+        return design.forward, sysm.pressure_scale
+    red = er.solve(design.xi_at, design.b_over_H_at, gamma=design.gamma, kappa=design.kappa, phi0=phi0,
+                   p0_bar=p0_bar, x=design.x)
+    return red, sys2.pressure_scale
+
+
 def run(scene_path, out_dir, level=None, comm=None, overrides=None):
-    """Run one scene; returns the run.json dictionary (on every rank)."""
+    """Run one scene; returns the run.json dictionary (on every rank).
+
+    ``overrides`` (for validation sweeps): ``fields``, ``png`` (bool), ``thin_floor``
+    (the mesh's thin-spot floor), ``nu`` (the layer's Poisson ratio), ``flow_factor``
+    (flow rate over the design's, with the outlet pressure p0* held)."""
     from mpi4py import MPI
 
     import geo
@@ -101,7 +141,8 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
     log = (lambda *a: print(*a, flush=True)) if rank == 0 else (lambda *a: None)
     t_start = time.perf_counter()
     times = {}
-    scene = geo.load(scene_path)  # validated before any mesh is built
+    scene = _apply_overrides(geo.load(scene_path), overrides)  # validated before any mesh is built
+    ov = dict(overrides or {})
     level = level or scene.mesh.level
     out = Path(out_dir)
     if rank == 0:
@@ -119,6 +160,10 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
     if abs(geom.length_scale - units.MM) > 1e-15:
         raise RuntimeError(f"ehd3d works in mm; the mesh's unit is {geom.unit!r}")
     phys = physics_of(scene)
+    if ov.get("nu") is not None:
+        phys.nu = float(ov["nu"])
+    if ov.get("flow_factor") is not None:
+        phys.flux *= float(ov["flow_factor"])
     log(f"ehd3d: {Path(scene_path).name} level {level}: {scene.dimension}D, ranks {comm.size}, "
         f"p0 = {phys.p0:.6g} Pa, flux = {phys.flux:.6g} mm^{scene.dimension}/s")
     t0 = time.perf_counter()
@@ -128,14 +173,14 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
     log(f"ehd3d: dofs fluid {pb.fluid.dofs}, solid {pb.solid.dofs}; interface points {pb.x_if.shape[0]}")
     # start from the reduced model (same xi, b, p0_bar)
     t0 = time.perf_counter()
-    red = design.forward
+    red, pscale = _reduced_for(scene, design, ov.get("nu"), ov.get("flow_factor"))
     times["reduced_solve_s"] = red.wall_time_s
     kL = scene.kappa * phys.L
     xr = pb.x_if[:, 0] / kL
     g_red_if = red.gap_at(np.clip(xr, red.x[0], red.x[-1]))
     d0 = np.zeros_like(pb.x_if)
     d0[:, 1] = (g_red_if - 1.0) * phys.H
-    p_in0 = float(red.p[0]) * scene.system.pressure_scale
+    p_in0 = float(red.p[0]) * pscale
     sv = scene.solver
     result, error = None, None
     try:
@@ -157,11 +202,12 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
                               bottom="navier-slip" if phys.slip else "no-slip"),
                 coupling=dict(method=sv.coupling, tolerance=sv.tolerance, iterations=len(history),
                               history=history),
-                fluid_stats=pb.fluid.stats, converged=error is None, error=error)
+                fluid_stats=pb.fluid.stats, overrides=ov, material=dict(E=phys.E, nu=phys.nu),
+                converged=error is None, error=error)
     if result is not None:
         info["p_in_Pa"] = result.p_in
         info["pressure_drop_Pa"] = result.p_in - phys.p0
-        info["pressure_drop_reduced_Pa"] = float(red.pressure_drop) * scene.system.pressure_scale
+        info["pressure_drop_reduced_Pa"] = float(red.pressure_drop) * pscale
         t0 = time.perf_counter()
         _write_outputs(scene, pb, result, red, out, info, comm)
         times["output_s"] = time.perf_counter() - t0
