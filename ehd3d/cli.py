@@ -23,6 +23,10 @@ def main(argv=None) -> int:
     sub.add_parser("bench", help="cost and error per mesh level (see ehd3d.bench)", add_help=False)
     if argv is None:
         argv = sys.argv[1:]
+    sub.add_parser("validate", help="the appendix scenes at several levels against the reduced model", add_help=False)
+    if argv and argv[0] == "validate":
+        from .validate import main as validate_main
+        return validate_main(argv[1:])
     if argv and argv[0] == "bench":
         from .bench import main as bench_main
         return bench_main(argv[1:])

@@ -1,0 +1,288 @@
+"""Validation: the 3D and 2D references against the reduced model, with the 3D
+discretisation error bounded, in one command.
+
+    python3 -m ehd3d validate [--scenes NAME ...] [--levels coarse medium fine] [--ranks N]
+                              [--out validation] [--reuse] [--no-stability]
+
+For every scene (default: the paper's twelve appendix scenes in scenes/) and
+level, ``python3 -m ehd3d run`` runs in its own process (run.json and gap CSVs
+under ``validation/runs/<scene>-<level>/``; no fields). Then, per scene, on the
+nodes of the coarsest mesh (the levels are nested, so these are nodes of every
+level):
+
+* the observed order p of the midplane gap from the three finest levels
+  (max-norm ratio of successive differences, constant refinement ratio r = 2),
+  the Richardson extrapolation gap_ext = gap_1 + (gap_1 - gap_2)/(r^p - 1) and
+  the fine-grid convergence index GCI = 1.25 |gap_1 - gap_2| / (r^p - 1) / gap_1
+  (Celik et al., J. Fluids Eng. 130, 078001, 2008); if p falls outside [0.5, 4]
+  the formal order 2 is used and the table says so;
+* the reduced model's difference from gap_ext: max and L2 over x at z = 0, and
+  for 3D the span-wise gap at x = 0 against the reduced value there;
+* wall time, dofs, coupling iterations and peak memory per level, and the
+  reduced model's run time.
+
+It writes ``validation/report.md`` with the table, ``validation/gap_midplane.png``
+(gap curves per case, as the paper's appendix figure, with the span-wise gaps
+as insets), ``validation/work_precision.png`` (error against run time for the
+3D levels and the reduced model) and ``validation/summary.json``. The
+stability sweep (fig3b, Table I, W = L, coarse level) adds nu = 0.499, the
+thin-spot floor at 0.5 % and 2 %, and twice the design flow rate, each with
+its numbers or its recorded failure.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+APPENDIX = tuple(f"{c}-{t}-{w}" for c in ("fig3b", "fig6a") for t in ("table1", "table2") for w in ("wL", "wL10", "2d"))
+STABILITY = (("nu=0.499", ["--nu", "0.499"]), ("thin floor 0.5 %", ["--thin-floor", "0.005"]),
+             ("thin floor 2 %", ["--thin-floor", "0.02"]), ("2 x design flow rate", ["--flow-factor", "2"]))
+R = 2.0
+
+
+def _read_csv(path):
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def _run(scene, level, out, ranks, extra=(), reuse=False):
+    if reuse and (out / "run.json").exists():
+        info = json.loads((out / "run.json").read_text())
+        if info.get("converged"):
+            return info
+    cmd = ["mpirun", "-n", str(ranks), sys.executable, "-m", "ehd3d", "run", str(scene), "--level", level,
+           "--out", str(out), "--no-fields", "--no-png", *extra]
+    print("validate:", " ".join(cmd[3:]), flush=True)
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, cwd=ROOT, text=True, capture_output=True)
+    if (out / "run.json").exists():
+        info = json.loads((out / "run.json").read_text())
+    else:
+        info = dict(converged=False, error=f"no run.json (exit {r.returncode}): {r.stderr.strip()[-500:]}")
+    info["subprocess_wall_s"] = time.perf_counter() - t0
+    print(f"validate:   {'converged' if info.get('converged') else 'FAILED: ' + str(info.get('error'))} "
+          f"({info['subprocess_wall_s']:.1f} s)", flush=True)
+    return info
+
+
+def gci(phi_levels):
+    """Observed order, extrapolated values and fine-grid GCI from >= 3 nested levels
+    (coarse first). Returns dict(p, p_used, formal, ext, gci_rel)."""
+    f3, f2, f1 = phi_levels[-3:]
+    e21, e32 = f1 - f2, f2 - f3
+    n21, n32 = np.abs(e21).max(), np.abs(e32).max()
+    p = float(np.log(n32 / n21) / np.log(R)) if n21 > 0 and n32 > 0 else float("nan")
+    formal = not (np.isfinite(p) and 0.5 <= p <= 4.0)
+    pu = 2.0 if formal else p
+    ext = f1 + e21 / (R**pu - 1.0)
+    g = 1.25 * np.abs(e21) / (R**pu - 1.0) / np.abs(f1)
+    return dict(p=p, p_used=pu, formal=formal, ext=ext, gci_rel=g)
+
+
+def analyse(name, runs, levels):
+    """Per-scene numbers from the runs of its levels (dict level -> (dir, info))."""
+    ok = [lv for lv in levels if runs[lv][1].get("converged")]
+    res = dict(scene=name, levels={})
+    for lv in levels:
+        d, info = runs[lv]
+        res["levels"][lv] = dict(converged=bool(info.get("converged")), error=info.get("error"),
+                                 wall_s=info.get("wall_time_s"), dofs=info.get("dofs"),
+                                 iterations=info.get("coupling", {}).get("iterations"),
+                                 peak_mb=(info.get("peak_rss_mb") or {}).get("sum"))
+    if len(ok) < 2:
+        res["error"] = f"only {len(ok)} level(s) converged"
+        return res
+    base = _read_csv(runs[ok[0]][0] / "gap_midplane.csv")
+    x = base["x"]
+    phis = []
+    for lv in ok:
+        c = _read_csv(runs[lv][0] / "gap_midplane.csv")
+        phis.append(np.interp(x, c["x"], c["gap_3d"]))
+    finest = _read_csv(runs[ok[-1]][0] / "gap_midplane.csv")
+    red_time = runs[ok[-1]][1]["times_s"].get("reduced_solve_s")
+    res.update(x=x.tolist(), reduced_time_s=red_time)
+    if len(ok) >= 3:
+        g = gci(phis)
+        ext = g["ext"]
+        res.update(p=g["p"], p_used=g["p_used"], formal_order=g["formal"], gci_max=float(g["gci_rel"].max()),
+                   gci_at_0=float(np.interp(0.0, x, g["gci_rel"])))
+    else:
+        ext = phis[-1]
+        res.update(p=None, gci_max=None, note="fewer than 3 levels: no GCI; differences are to the finest level")
+    gred = np.interp(x, finest["x"], finest["gap_reduced"])
+    diff = gred - ext
+    res.update(gap_ext=ext.tolist(), gap_reduced=gred.tolist(), diff_max=float(np.abs(diff).max()),
+               diff_l2=float(np.sqrt(np.trapezoid(diff**2, x) / (x[-1] - x[0]))),
+               x_of_diff_max=float(x[np.argmax(np.abs(diff))]))
+    res["level_errors"] = {lv: float(np.abs(ph - ext).max()) for lv, ph in zip(ok, phis)}
+    span = runs[ok[-1]][0] / "gap_spanwise.csv"
+    if span.exists():
+        sp = _read_csv(span)
+        g0 = float(np.interp(0.0, finest["x"], finest["gap_reduced"]))
+        dev = np.abs(sp["gap_3d"] - g0) / g0
+        res.update(span_z=sp["z"].tolist(), span_gap=sp["gap_3d"].tolist(), span_reduced_at_0=g0,
+                   span_dev_centre=float(dev[0]), span_dev_max=float(dev.max()),
+                   edge_zone_z=float(sp["z"][np.argmax(dev > 0.01)]) if np.any(dev > 0.01) else None)
+    return res
+
+
+def _atomic(path: Path, text: str | None = None, fig=None):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        if fig is not None:
+            fig.savefig(tmp, dpi=120)
+        else:
+            Path(tmp).write_text(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def _fmt(v, f="{:.2e}"):
+    return "–" if v is None else f.format(v)
+
+
+def report(results, stability, levels, ranks, total_s, out: Path):
+    lines = ["# Validation: 3D and 2D references against the reduced model", "",
+             f"Written by `python3 -m ehd3d validate` (levels {', '.join(levels)}, {ranks} MPI rank(s)); "
+             f"total {total_s / 60:.1f} min on this machine (2 cores). Gap = deformed height / H at the "
+             "midplane z = 0; `gap_ext` is the Richardson extrapolation of the three finest levels, GCI the "
+             "fine-grid convergence index (Celik et al. 2008), relative.", "",
+             "| scene | observed order | GCI max | reduced - 3D: max (at x) | L2 | within GCI? | span-wise at x = 0: centre, max dev. | "
+             "wall per level (s) | dofs finest (fluid + solid) | iterations | peak MB finest | reduced (ms) |",
+             "|" + "---|" * 12]
+    for r in results:
+        lv = r["levels"]
+        walls = " / ".join(_fmt(lv[k]["wall_s"], "{:.1f}") if lv[k]["converged"] else "failed" for k in lv)
+        its = " / ".join(str(lv[k]["iterations"]) if lv[k]["converged"] else "–" for k in lv)
+        fin = lv[[k for k in lv if lv[k]["converged"]][-1]] if any(lv[k]["converged"] for k in lv) else None
+        if "error" in r:
+            lines.append(f"| {r['scene']} | {r['error']} |" + " |" * 10)
+            continue
+        p = "–" if r.get("p") is None else (f"{r['p']:.2f}" + (" (used 2)" if r.get("formal_order") else ""))
+        gmax = r.get("gci_max")
+        within = "–" if gmax is None else ("yes" if r["diff_max"] <= gmax * max(r["gap_ext"]) else
+                                            f"no: {r['diff_max'] / max(gmax * max(r['gap_ext']), 1e-300):.0f}x")
+        span = "–" if "span_dev_max" not in r else f"{100 * r['span_dev_centre']:.2f} %, {100 * r['span_dev_max']:.0f} %"
+        dofs = "–" if fin is None else f"{fin['dofs']['fluid']} + {fin['dofs']['solid']}"
+        lines.append(f"| {r['scene']} | {p} | {_fmt(gmax and 100 * gmax, '{:.3f} %')} | {r['diff_max']:.2e} "
+                     f"({r['x_of_diff_max']:.2f}) | {r['diff_l2']:.2e} | {within} | {span} | {walls} | {dofs} | {its} | "
+                     f"{_fmt(fin and fin['peak_mb'], '{:.0f}')} | {_fmt(r.get('reduced_time_s') and 1e3 * r['reduced_time_s'], '{:.1f}')} |")
+    lines += ["", "## Stability sweep (fig3b, Table I, W = L, coarse level)", "",
+              "| variant | converged | iterations | gap reduced - 3D, max | wall (s) | reason |", "|---|---|---|---|---|---|"]
+    for name, info in stability:
+        gd = (info.get("gap_difference") or {}).get("max")
+        lines.append(f"| {name} | {'yes' if info.get('converged') else 'no'} | "
+                     f"{info.get('coupling', {}).get('iterations', '–')} | {_fmt(gd)} | "
+                     f"{_fmt(info.get('wall_time_s'), '{:.1f}')} | {info.get('error') or ''} |")
+    lines += ["", "![midplane gap](gap_midplane.png)", "", "![work-precision](work_precision.png)", ""]
+    _atomic(out / "report.md", "\n".join(lines))
+    return "\n".join(lines)
+
+
+def plots(results, out: Path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    cases = ("fig3b", "fig6a")
+    fig = Figure(figsize=(12, 4.8))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    style = {"wL": ("C0", "3D, W = L"), "wL10": ("C1", "3D, W = L/10"), "2d": ("C2", "2D")}
+    for ax, case in zip(axes, cases):
+        for r in results:
+            if not r["scene"].startswith(case) or "gap_ext" not in r:
+                continue
+            _, table, w = r["scene"].split("-")
+            col, lab = style[w]
+            x = np.array(r["x"])
+            if table == "table1":
+                ax.plot(x, r["gap_ext"], "-", color=col, label=f"{lab} (Table I)")
+                if w == "2d":
+                    ax.plot(x, r["gap_reduced"], "k--", lw=1.2, label="reduced model (Table I)")
+            else:
+                ax.plot(x, r["gap_ext"], "o", ms=3, color=col, mfc="none", label=f"{lab} (Table II)")
+        ax.axhline(1.0, color="0.7", lw=0.8)
+        ax.set_title(f"{case}: midplane gap (3D and 2D extrapolated)")
+        ax.set_xlabel("x = x*/(kappa L)")
+        ax.set_ylabel("gap")
+        ax.legend(fontsize=7, loc="upper right")
+        ins = ax.inset_axes([0.08, 0.1, 0.33, 0.33])
+        for r in results:
+            if r["scene"].startswith(case) and "span_z" in r and r["scene"].split("-")[1] == "table1":
+                w = r["scene"].split("-")[2]
+                ins.plot(r["span_z"], r["span_gap"], ".-", color=style[w][0], ms=3)
+        ins.set_title("span-wise at x = 0 (z/L)", fontsize=7)
+        ins.tick_params(labelsize=6)
+    fig.tight_layout()
+    _atomic(out / "gap_midplane.png", fig=fig)
+    fig = Figure(figsize=(6.4, 4.6))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for i, r in enumerate(results):
+        if "level_errors" not in r:
+            continue
+        lv = r["levels"]
+        t = [lv[k]["wall_s"] for k in r["level_errors"]]
+        e = [max(v, 1e-8) for v in r["level_errors"].values()]
+        ax.loglog(t, e, "o-", ms=3, color=f"C{i % 10}", label=r["scene"])
+        if r.get("reduced_time_s"):
+            ax.loglog([r["reduced_time_s"]], [r["diff_max"]], "*", ms=9, color=f"C{i % 10}")
+    ax.set_xlabel("wall time (s)")
+    ax.set_ylabel("max |gap - gap_ext| at z = 0")
+    ax.set_title("error against run time: 3D/2D levels (o), reduced model (*)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    _atomic(out / "work_precision.png", fig=fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python3 -m ehd3d validate", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenes", nargs="+", default=list(APPENDIX), help="scene names in scenes/ (without .toml)")
+    ap.add_argument("--levels", nargs="+", default=["coarse", "medium", "fine"])
+    ap.add_argument("--ranks", type=int, default=1)
+    ap.add_argument("--out", default=str(ROOT / "validation"))
+    ap.add_argument("--reuse", action="store_true", help="keep converged runs already in OUT/runs")
+    ap.add_argument("--no-stability", action="store_true")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    results = []
+    for name in args.scenes:
+        scene = ROOT / "scenes" / f"{name}.toml"
+        if not scene.exists():
+            print(f"error: no scene {scene}", file=sys.stderr)
+            return 2
+        runs = {lv: (out / "runs" / f"{name}-{lv}", None) for lv in args.levels}
+        for lv in args.levels:
+            runs[lv] = (runs[lv][0], _run(scene, lv, runs[lv][0], args.ranks, reuse=args.reuse))
+        results.append(analyse(name, runs, args.levels))
+    stability = []
+    if not args.no_stability:
+        base = ROOT / "scenes" / "fig3b-table1-wL.toml"
+        for label, extra in STABILITY:
+            d = out / "runs" / ("stability-" + label.replace(" ", "-").replace("=", "").replace("%", "pc").replace(".", "p"))
+            stability.append((label, _run(base, "coarse", d, args.ranks, extra, reuse=args.reuse)))
+    total = time.perf_counter() - t0
+    plots(results, out)
+    text = report(results, stability, args.levels, args.ranks, total, out)
+    _atomic(out / "summary.json", json.dumps(dict(results=results, stability=[(n, i) for n, i in stability],
+                                                  total_s=total), indent=1, default=float))
+    print(text)
+    print(f"validate: wrote {out / 'report.md'} in {total / 60:.1f} min")
+    return 0 if all("error" not in r for r in results) else 1
