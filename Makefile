@@ -1,7 +1,10 @@
 # make env    provision the FEniCSx environment if needed (docker/provision)
 # make test   reduced-model tests in a fresh host venv, then every test inside
 #             the environment, then the MPI-marked tests on 2 ranks
-# make demo   the reduced model's figures into results/figures
+# make demo   the reduced model's figures into results/figures, then the 3D reference
+#             for fig3b (Table I, W = L, coarse level) on 2 MPI ranks into results/fig3b-table1-wL
+# make validate  the twelve appendix scenes at three levels against the reduced model:
+#             validation/report.md (about half an hour on 2 cores)
 # make clean  remove what builds and tests leave in the checkout
 #             (make clean-env also deletes the cached root filesystems)
 
@@ -17,7 +20,7 @@ no_tests = { status=$$?; if [ $$status -eq 5 ]; then \
 	echo "make: error: pytest selected no tests (exit 5) in 'make $@'" >&2; status=1; fi; \
 	exit $$status; }
 
-.PHONY: env test test-host test-env test-mpi demo clean clean-env
+.PHONY: env test test-host test-env test-mpi demo validate clean clean-env
 
 env:
 	docker/provision
@@ -44,6 +47,15 @@ test-mpi: env
 
 demo: env
 	$(RUN) python3 -m ehd_reduced figures --out results/figures
+	$(RUN) mpirun -n 2 python3 -m ehd3d run scenes/fig3b-table1-wL.toml --level coarse --out results/fig3b-table1-wL
+	@echo
+	@echo "make demo: reduced-model figures (paper figures 2-9) in results/figures/"
+	@echo "make demo: 3D reference of fig3b (Table I, W = L) in results/fig3b-table1-wL/:"
+	@echo "           gap.png (3D against the reduced model), layer.png, gap_midplane.csv,"
+	@echo "           gap_spanwise.csv, run.json, fields/ (ParaView: VTX .bp)"
+
+validate: env
+	$(RUN) python3 -m ehd3d validate --out validation
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .hypothesis results out

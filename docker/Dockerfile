@@ -25,4 +25,6 @@ ENV OMPI_ALLOW_RUN_AS_ROOT=1 \
 COPY . /opt/ehd-shape
 WORKDIR /opt/ehd-shape
 ENTRYPOINT ["/opt/ehd-shape/docker/in-env"]
-CMD ["make", "test"]
+# The default job is the validation (docker/run inside the image runs commands
+# natively); `docker run IMAGE make test` runs the tests instead.
+CMD ["python3", "-m", "ehd3d", "validate", "--out", "validation"]
