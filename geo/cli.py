@@ -1,0 +1,146 @@
+"""Command line: ``python -m geo mesh SCENE.toml [--level LEVEL] --out DIR [--no-png]``.
+
+Writes into DIR:
+
+* ``mesh.msh`` -- the gmsh mesh (format 4.1, physical groups = tag ids);
+* ``mesh.xdmf`` (+ ``mesh.h5``) -- the dolfinx mesh with its cell and facet
+  tags, for ParaView (coordinates in mm);
+* ``mesh.png`` -- the geometry coloured by region, y exaggerated (pyvista);
+* ``mesh.json`` -- counts, measured and expected volumes and areas, minimum
+  scaled Jacobian, tags, thin spots (``clamped``), platform deviation,
+  timing, the resolved scene, versions and git commit.
+
+Everything is written into a temporary directory beside DIR, which then
+replaces DIR in one rename, so DIR is either the old or the complete new
+output. Exit codes: 0 success; 1 a bad scene or input (``error: ...`` on
+stderr, naming the file, key or value); 2 bad command-line arguments.
+Runs under MPI too (``mpirun -n 2 python3 -m geo mesh ...``): gmsh meshes on
+rank 0, every rank takes part in the XDMF output, rank 0 writes the rest.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .scene import LEVELS
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _jsonable(obj):
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def write_outputs(geom, out: Path, comm, msh_file: Path | None, png: bool = True) -> None:
+    """Write mesh.xdmf, mesh.png, mesh.json (and move mesh.msh) into ``out`` (collective)."""
+    from dolfinx.io import XDMFFile
+
+    msh = geom.mesh
+    with XDMFFile(comm, str(out / "mesh.xdmf"), "w") as f:
+        f.write_mesh(msh)
+        f.write_meshtags(geom.cell_tags, msh.geometry)
+        f.write_meshtags(geom.facet_tags, msh.geometry)
+    if png:
+        from .plot import render
+
+        render(geom, out / "mesh.png")
+    if comm.rank == 0:
+        info = dict(geom.info)
+        info["git_commit"] = _git_commit()
+        info["files"] = sorted(p.name for p in out.iterdir()) + ["mesh.json"]
+        (out / "mesh.json").write_text(json.dumps(_jsonable(info), indent=1, allow_nan=False) + "\n",
+                                       encoding="utf-8")
+
+
+def cmd_mesh(args) -> int:
+    from mpi4py import MPI
+
+    from . import build, load
+
+    comm = MPI.COMM_WORLD
+    scene = load(args.scene)
+    out = Path(args.out).resolve()
+    tmp = None
+    if comm.rank == 0:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+        Path(tmp).chmod(0o755)
+    tmp = Path(comm.bcast(tmp, root=0))
+    ok = False
+    try:
+        t0 = time.perf_counter()
+        geom = build(scene, level=args.level, comm=comm, msh_path=tmp / "mesh.msh")
+        write_outputs(geom, tmp, comm, tmp / "mesh.msh", png=not args.no_png)
+        comm.barrier()
+        if comm.rank == 0:
+            old = None
+            if out.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+                out.rename(old / "previous")
+            tmp.rename(out)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+            i = geom.info
+            print(f"{out}: {i['cells']['fluid']} fluid + {i['cells']['solid']} solid {i['cell_type']} cells, "
+                  f"min scaled Jacobian {i['min_scaled_jacobian']['overall']:.3f}, thin spots clamped "
+                  f"{i['clamped']['count']}, {time.perf_counter() - t0:.2f} s")
+        ok = True
+    finally:
+        comm.barrier()
+        if comm.rank == 0 and not ok:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m geo", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    m = sub.add_parser("mesh", help="mesh a scene into DIR (mesh.msh, mesh.xdmf, mesh.png, mesh.json)")
+    m.add_argument("scene", help="scene file (TOML)")
+    m.add_argument("--level", choices=LEVELS, default=None, help="mesh level (default: the scene's [mesh] level)")
+    m.add_argument("--out", required=True, help="output directory (replaced as a whole)")
+    m.add_argument("--no-png", action="store_true", help="skip the pyvista picture")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="geo: %(levelname)s: %(message)s")
+    try:
+        return cmd_mesh(args)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

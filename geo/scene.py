@@ -1,0 +1,493 @@
+"""Scene files: one TOML file per case, validated into a frozen dataclass tree.
+
+A scene names a case of the reduced model (the layer profile comes from its
+inverse-B design, never from copied numbers), the geometry (2D, or 3D with a
+width and an optional symmetry half), the boundary conditions that the paper
+leaves open, the mesh, and the settings that ``ehd3d`` reads (solver,
+output). The schema lives here, in one place, for both packages.
+
+Sections and keys (defaults in brackets; "3D only" keys are an error in a 2D
+scene, so a scene holds only what its case needs)::
+
+    [case]
+    name = "fig3b"             # an ehd_reduced case (cases.NAMES), required
+    system = "table1"          # "table1" | "table2", required
+    target = "2 - tanh(x)"     # optional: custom target gap(x), x in [-1/kappa, 1/kappa]
+    slip = "10*exp(-x**2)"     # optional: custom slip b/H(x) for the inverse-B design
+
+    [geometry]
+    dimension = 3              # 2 (plane strain, x-y) or 3 (x, y, z = span), required
+    width = 1.0                # 3D only, required there: W / L (the span is 2W)
+    symmetry = true            # 3D only [false]: half domain z >= 0, symmetry plane z = 0
+
+    [boundary]
+    layer_ends = "rollers"     # ["rollers"] | "free" | "clamped": solid faces x = -L, +L
+    layer_sides = "free"       # 3D only ["free"] | "clamped" | "rollers": solid faces z = +-W
+    fluid_sides = "no-slip"    # 3D only ["no-slip"]: fluid walls z = +-W
+
+    [mesh]
+    level = "coarse"           # default level: coarse | medium | fine | finer | finest
+    thin_floor = 0.01          # [0.01] thinnest layer kept, fraction of max Delta (0 < f < 1)
+    x_grading = 3.0            # [3] cells along x are up to 1 + x_grading times shorter where xi, gap vary fastest
+    z_grading = 4.0            # 3D only [4]: largest / smallest cell across z, smallest at z = +-W
+    [mesh.coarse]              # cell counts of the coarse level; each further level doubles all of them
+    nx = 40                    # along x (whole length 2L)
+    ny_fluid = 2               # across the fluid gap H
+    ny_solid = 3               # through the layer thickness Delta(x)
+    nz = 4                     # 3D only: across the half width [0, W] (a full domain has 2 nz)
+
+    [solver]                   # read by ehd3d
+    coupling = "iqn-ils"       # ["iqn-ils"] | "aitken"
+    tolerance = 1e-8           # [1e-8] relative interface residual, in (0, 1)
+    max_iterations = 30        # [30] >= 1
+    inertia = true             # [true] Navier-Stokes (true) or Stokes (false)
+    continuation_steps = 1     # [1] >= 1 load steps in Q
+
+    [output]                   # read by ehd3d
+    fields = true              # [true] write velocity, pressure, displacement
+    spanwise = true            # 3D only [true] the gap across z at x = 0
+    png = true                 # [true] figures
+
+Formulas (``target``, ``slip``) are parsed by the whitelisted syntax-tree
+walker of :class:`ehd_reduced.cli.Formula` (numbers, ``x``, ``+ - * / **``,
+``pi``, ``e``, sin cos tan sinh cosh tanh exp log sqrt arctanh arctan abs);
+nothing is ever ``eval``'d.
+
+Every error is a :class:`ValueError` whose message starts with the file and
+names the section and key. This module imports only the standard library,
+numpy and ``ehd_reduced`` (no dolfinx, no gmsh).
+"""
+from __future__ import annotations
+
+import functools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ehd_reduced import cases as _cases
+from ehd_reduced import inverse_b as _inverse_b
+from ehd_reduced import system as _system
+from ehd_reduced.cli import Formula
+
+__all__ = ["Scene", "CaseSpec", "GeometrySpec", "BoundarySpec", "MeshSpec", "Counts", "SolverSpec",
+           "OutputSpec", "load", "loads", "from_dict", "LEVELS", "SYSTEMS"]
+
+SYSTEMS = ("table1", "table2")
+#: Mesh levels, each refining every direction of the previous one by RATIO.
+LEVELS = ("coarse", "medium", "fine", "finer", "finest")
+RATIO = 2
+LAYER_ENDS = ("rollers", "free", "clamped")
+LAYER_SIDES = ("free", "clamped", "rollers")
+FLUID_SIDES = ("no-slip",)
+COUPLINGS = ("iqn-ils", "aitken")
+
+
+# ------------------------------------------------------------------ the tree
+@dataclass(frozen=True)
+class CaseSpec:
+    """``[case]``: the reduced-model case whose inverse-B design gives the layer."""
+
+    name: str
+    system: str
+    target: Formula | None = field(default=None, compare=False)
+    slip: Formula | None = field(default=None, compare=False)
+
+
+@dataclass(frozen=True)
+class GeometrySpec:
+    """``[geometry]``: dimension 2 or 3; width = W/L and symmetry (half domain z >= 0) in 3D."""
+
+    dimension: int
+    width: float | None = None
+    symmetry: bool = False
+
+
+@dataclass(frozen=True)
+class BoundarySpec:
+    """``[boundary]``: the conditions the paper leaves open (see DESIGN.md section 4)."""
+
+    layer_ends: str = "rollers"
+    layer_sides: str | None = None
+    fluid_sides: str | None = None
+
+
+@dataclass(frozen=True)
+class Counts:
+    """Cell counts: along x, across the fluid gap, through the layer, across the half width (3D)."""
+
+    nx: int
+    ny_fluid: int
+    ny_solid: int
+    nz: int | None = None
+
+    def refined(self, factor: int) -> "Counts":
+        return Counts(self.nx * factor, self.ny_fluid * factor, self.ny_solid * factor,
+                      None if self.nz is None else self.nz * factor)
+
+
+@dataclass(frozen=True)
+class MeshSpec:
+    """``[mesh]``: default level, thin-spot floor, grading and the coarse level's counts."""
+
+    level: str = "coarse"
+    thin_floor: float = 0.01
+    x_grading: float = 3.0
+    z_grading: float | None = None
+    coarse: Counts = Counts(40, 2, 3, None)
+
+    def counts(self, level: str | None = None) -> Counts:
+        """Cell counts at ``level`` (default: this scene's level): coarse counts times RATIO**index."""
+        level = self.level if level is None else level
+        if level not in LEVELS:
+            raise ValueError(f"mesh level must be one of {', '.join(LEVELS)}; got {level!r}")
+        return self.coarse.refined(RATIO ** LEVELS.index(level))
+
+
+@dataclass(frozen=True)
+class SolverSpec:
+    """``[solver]`` (read by ehd3d): interface coupling and nonlinear iteration."""
+
+    coupling: str = "iqn-ils"
+    tolerance: float = 1e-8
+    max_iterations: int = 30
+    inertia: bool = True
+    continuation_steps: int = 1
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """``[output]`` (read by ehd3d)."""
+
+    fields: bool = True
+    spanwise: bool | None = None
+    png: bool = True
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene. Physical quantities are resolved in SI units.
+
+    Attributes ``L``, ``H`` (m), ``W`` (m, None in 2D), ``E`` (Pa), ``nu``,
+    ``mu`` (Pa s), ``rho`` (kg/m^3), ``Q`` (m^2/s, per unit width) come from
+    the named system; ``p0`` (Pa) and ``Delta_max`` (m) from the design.
+    """
+
+    source: str
+    case: CaseSpec
+    geometry: GeometrySpec
+    boundary: BoundarySpec
+    mesh: MeshSpec
+    solver: SolverSpec
+    output: OutputSpec
+
+    # -- the system
+    @property
+    def system(self):
+        """The ehd_reduced System (Table I or II) before inverse-B rescaling."""
+        return _system(self.case.system)
+
+    @property
+    def dimension(self) -> int:
+        return self.geometry.dimension
+
+    @property
+    def symmetry(self) -> bool:
+        return self.geometry.symmetry
+
+    @property
+    def L(self) -> float:
+        """Half length (m): x* in [-L, L]."""
+        return self.system.L
+
+    @property
+    def H(self) -> float:
+        """Undeformed gap (m)."""
+        return self.system.H
+
+    @property
+    def W(self) -> float | None:
+        """Half width (m): z* in [-W, W] (None in 2D)."""
+        return None if self.geometry.width is None else self.geometry.width * self.system.L
+
+    @property
+    def E(self) -> float:
+        return self.system.E
+
+    @property
+    def nu(self) -> float:
+        return self.system.nu
+
+    @property
+    def mu(self) -> float:
+        return self.system.mu
+
+    @property
+    def rho(self) -> float:
+        return self.system.rho
+
+    @property
+    def Q(self) -> float:
+        """Flow rate per unit width (m^2/s); the 3D inlet carries Q x 2W (Q x W in a half domain)."""
+        return self.system.Q
+
+    # -- the design
+    def design(self):
+        """The ehd_reduced CaseResult of this case and system (inverse B; cached)."""
+        c = self.case
+        return _design(c.name, c.system, None if c.target is None else c.target.text,
+                       None if c.slip is None else c.slip.text)
+
+    @property
+    def kappa(self) -> float:
+        return self.design().kappa
+
+    @property
+    def beta(self) -> float:
+        """max Delta / L after the inverse-B rescaling."""
+        return self.design().beta
+
+    @property
+    def Delta_max(self) -> float:
+        """Maximum layer thickness beta L (m)."""
+        return self.beta * self.L
+
+    @property
+    def p0(self) -> float:
+        """Dimensional outlet pressure p0* = p0_bar x (kappa / gamma^3) mu Q / L^2 (Pa)."""
+        return self.design().p0_bar * self.system.pressure_scale
+
+    def reduced_x(self, x_star):
+        """The reduced model's x = x* / (kappa L) for x* in metres (x* in [-L, L] -> x in [-1/kappa, 1/kappa])."""
+        return np.asarray(x_star, dtype=float) / (self.kappa * self.L)
+
+    def delta(self, x_star):
+        """Layer thickness Delta(x*) = beta L xi(x* / (kappa L)) in metres, x* in metres (no floor)."""
+        d = self.design()
+        return d.beta * self.L * np.asarray(d.xi_at(self.reduced_x(x_star)), dtype=float)
+
+    def b_over_H(self, x_star):
+        """Bottom slip length over H at x* (metres)."""
+        return np.asarray(self.design().b_over_H_at(self.reduced_x(x_star)), dtype=float)
+
+    @property
+    def has_slip(self) -> bool:
+        """True when the bottom wall has a nonzero slip length somewhere."""
+        return bool(np.max(self.design().b_over_H) > 0.0)
+
+    def to_dict(self) -> dict:
+        """The resolved scene as plain JSON-ready data (for mesh.json and results)."""
+        g = self.geometry
+        d = dict(source=self.source,
+                 case=dict(name=self.case.name, system=self.case.system),
+                 geometry=dict(dimension=g.dimension),
+                 boundary=dict(layer_ends=self.boundary.layer_ends),
+                 mesh=dict(level=self.mesh.level, thin_floor=self.mesh.thin_floor, x_grading=self.mesh.x_grading,
+                           coarse={k: v for k, v in vars(self.mesh.coarse).items() if v is not None}),
+                 solver=dict(vars(self.solver)),
+                 output={k: v for k, v in vars(self.output).items() if v is not None})
+        for k in ("target", "slip"):
+            if getattr(self.case, k) is not None:
+                d["case"][k] = getattr(self.case, k).text
+        if g.dimension == 3:
+            d["geometry"].update(width=g.width, symmetry=g.symmetry)
+            d["boundary"].update(layer_sides=self.boundary.layer_sides, fluid_sides=self.boundary.fluid_sides)
+            d["mesh"]["z_grading"] = self.mesh.z_grading
+        return d
+
+
+@functools.lru_cache(maxsize=32)
+def _design(name, system_name, target_text, slip_text):
+    base = _cases.run(name, system_name)
+    if target_text is None and slip_text is None:
+        return base
+    target = Formula(target_text) if target_text is not None else _cases.TARGETS.get(name)
+    if target is None:
+        raise ValueError(f"case {name!r} is a forward case without an inverse-B target; give [case] target")
+    slip = Formula(slip_text) if slip_text is not None else base.b_over_H_at
+    d = _system(system_name).dimensionless()
+    des = _inverse_b(target, slip, gamma=d.gamma, kappa=_cases.KAPPA, phi0=d.phi0, beta=d.beta, x=base.x)
+    custom = [k for k, t in (("target", target_text), ("slip", slip_text)) if t is not None]
+    steps = tuple(base.steps) + (f"inverse B again with the scene's custom {' and '.join(custom)}",)
+    f = des.forward
+    return _cases.CaseResult(name=name, title=f"{base.title} (custom {' and '.join(custom)})", system=system_name,
+                             steps=steps, x=f.x, xi=f.xi, b_over_H=f.b_over_H, gap=f.gap, gap_target=des.gap_target,
+                             gamma=f.gamma, kappa=f.kappa, beta=des.beta, phi0=f.phi0, p0_bar=f.p0_bar,
+                             regularisation=tuple(des.regularisation), forward=f, xi_at=des.xi_at,
+                             b_over_H_at=des.b_over_H_at)
+
+
+# ------------------------------------------------------------------ parsing
+class _Reader:
+    """Pops validated keys off one TOML table; whatever is left over is an error."""
+
+    def __init__(self, source: str, section: str, table: dict):
+        self.source, self.section, self.table = source, section, dict(table)
+
+    def where(self, key: str) -> str:
+        return f"{self.source}: [{self.section}] {key}"
+
+    def fail(self, key: str, msg: str):
+        raise ValueError(f"{self.where(key)}: {msg}")
+
+    def take(self, key, kind, default=None, *, required=False, allowed=None, lo=None, hi=None,
+             lo_open=False, hi_open=False):
+        if key not in self.table:
+            if required:
+                self.fail(key, "is required")
+            return default
+        value = self.table.pop(key)
+        if kind is bool:
+            if not isinstance(value, bool):
+                self.fail(key, f"must be true or false; got {value!r}")
+            return value
+        if kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                self.fail(key, f"must be an integer; got {value!r}")
+        elif kind is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                self.fail(key, f"must be a number; got {value!r}")
+            value = float(value)
+            if not math.isfinite(value):
+                self.fail(key, f"must be finite; got {value!r}")
+        elif kind is str:
+            if not isinstance(value, str):
+                self.fail(key, f"must be a string; got {value!r}")
+        elif kind is Formula:
+            try:
+                return Formula(value)
+            except ValueError as exc:
+                self.fail(key, str(exc))
+        if allowed is not None and value not in allowed:
+            self.fail(key, f"must be one of {', '.join(map(repr, allowed))}; got {value!r}")
+        if lo is not None and (value <= lo if lo_open else value < lo):
+            self.fail(key, f"must be {'>' if lo_open else '>='} {lo:g}; got {value!r}")
+        if hi is not None and (value >= hi if hi_open else value > hi):
+            self.fail(key, f"must be {'<' if hi_open else '<='} {hi:g}; got {value!r}")
+        return value
+
+    def forbid(self, key: str, why: str):
+        if key in self.table:
+            self.fail(key, f"is not allowed {why}")
+
+    def sub(self, key: str) -> "_Reader | None":
+        if key not in self.table:
+            return None
+        value = self.table.pop(key)
+        if not isinstance(value, dict):
+            self.fail(key, f"must be a table [{self.section}.{key}]; got {value!r}")
+        return _Reader(self.source, f"{self.section}.{key}", value)
+
+    def done(self):
+        for key in self.table:
+            self.fail(key, f"unknown key {key!r}")
+
+
+def load(path) -> Scene:
+    """Read and validate a scene file (TOML). ValueError names the file, section and key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read scene file: {exc.strerror or exc}") from None
+    return loads(text, source=str(path))
+
+
+def loads(text: str, source: str = "<string>") -> Scene:
+    """Validate a scene given as TOML text; ``source`` names it in messages."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{source}: not valid TOML: {exc}") from None
+    return from_dict(data, source)
+
+
+def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
+    """Validate a scene given as a dict of sections (as tomllib returns)."""
+    top = _Reader(source, "", data)
+    known = ("case", "geometry", "boundary", "mesh", "solver", "output")
+    for key in list(top.table):
+        if key not in known:
+            raise ValueError(f"{source}: unknown section [{key}]; known sections: {', '.join(known)}")
+        if not isinstance(top.table[key], dict):
+            raise ValueError(f"{source}: {key} must be a section [{key}]; got {top.table[key]!r}")
+    for key in ("case", "geometry"):
+        if key not in top.table:
+            raise ValueError(f"{source}: section [{key}] is required")
+    sect = {k: _Reader(source, k, top.table.get(k, {})) for k in known}
+
+    r = sect["case"]
+    case = CaseSpec(name=r.take("name", str, required=True, allowed=_cases.NAMES),
+                    system=r.take("system", str, required=True, allowed=SYSTEMS),
+                    target=r.take("target", Formula), slip=r.take("slip", Formula))
+    r.done()
+
+    r = sect["geometry"]
+    dim = r.take("dimension", int, required=True, allowed=(2, 3))
+    if dim == 2:
+        for k in ("width", "symmetry"):
+            r.forbid(k, "in a 2D scene (dimension = 2)")
+        geometry = GeometrySpec(2)
+    else:
+        geometry = GeometrySpec(3, width=r.take("width", float, required=True, lo=0.0, lo_open=True, hi=100.0),
+                                symmetry=r.take("symmetry", bool, False))
+    r.done()
+
+    r = sect["boundary"]
+    ends = r.take("layer_ends", str, "rollers", allowed=LAYER_ENDS)
+    if dim == 2:
+        for k in ("layer_sides", "fluid_sides"):
+            r.forbid(k, "in a 2D scene (dimension = 2)")
+        boundary = BoundarySpec(ends)
+    else:
+        boundary = BoundarySpec(ends, r.take("layer_sides", str, "free", allowed=LAYER_SIDES),
+                                r.take("fluid_sides", str, "no-slip", allowed=FLUID_SIDES))
+    r.done()
+
+    r = sect["mesh"]
+    level = r.take("level", str, "coarse", allowed=LEVELS)
+    floor = r.take("thin_floor", float, 0.01, lo=0.0, lo_open=True, hi=1.0, hi_open=True)
+    xg = r.take("x_grading", float, 3.0, lo=0.0, hi=100.0)
+    if dim == 2:
+        r.forbid("z_grading", "in a 2D scene (dimension = 2)")
+        zg = None
+    else:
+        zg = r.take("z_grading", float, 4.0, lo=1.0, hi=1000.0)
+    c = r.sub("coarse")
+    default = Counts(40, 2, 3, 4 if dim == 3 else None)
+    if c is None:
+        coarse = default
+    else:
+        kw = {k: c.take(k, int, getattr(default, k), lo=1) for k in ("nx", "ny_fluid", "ny_solid")}
+        if dim == 2:
+            c.forbid("nz", "in a 2D scene (dimension = 2)")
+            kw["nz"] = None
+        else:
+            kw["nz"] = c.take("nz", int, default.nz, lo=1)
+        c.done()
+        coarse = Counts(**kw)
+    r.done()
+    mesh = MeshSpec(level=level, thin_floor=floor, x_grading=xg, z_grading=zg, coarse=coarse)
+
+    r = sect["solver"]
+    solver = SolverSpec(coupling=r.take("coupling", str, "iqn-ils", allowed=COUPLINGS),
+                        tolerance=r.take("tolerance", float, 1e-8, lo=0.0, lo_open=True, hi=1.0, hi_open=True),
+                        max_iterations=r.take("max_iterations", int, 30, lo=1),
+                        inertia=r.take("inertia", bool, True),
+                        continuation_steps=r.take("continuation_steps", int, 1, lo=1))
+    r.done()
+
+    r = sect["output"]
+    if dim == 2:
+        r.forbid("spanwise", "in a 2D scene (dimension = 2)")
+        spanwise = None
+    else:
+        spanwise = r.take("spanwise", bool, True)
+    output = OutputSpec(fields=r.take("fields", bool, True), spanwise=spanwise, png=r.take("png", bool, True))
+    r.done()
+
+    return Scene(source=source, case=case, geometry=geometry, boundary=boundary, mesh=mesh, solver=solver,
+                 output=output)

@@ -1,0 +1,193 @@
+"""The gmsh builder and its dolfinx mesh (run through docker/run; ``mpi`` tests also on 2 ranks).
+
+Every appendix scene at the coarse level: each tag present, each measure
+(volumes, facet areas) equal to its exact value to 1e-6 relative, min scaled
+Jacobian > 0, the platform through Delta(x) at every node. Thin spots lifted
+to the floor without bad cells; bad inputs are errors naming the value; the
+command line writes its four files and fails cleanly on a bad scene. Imports
+of dolfinx sit inside the tests so that the host venv can collect this file.
+"""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import geo
+from geo import tags
+
+pytestmark = pytest.mark.dolfinx
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENES = ROOT / "scenes"
+APPENDIX = [f"{c}-{s}-{w}" for c in ("fig3b", "fig6a") for s in ("table1", "table2") for w in ("wL", "wL10", "2d")]
+RTOL = 1e-6
+
+
+def _small(dimension=3, symmetry=True, nx=8, extra=""):
+    geom = f"dimension = {dimension}\n" + (f"width = 0.1\nsymmetry = {str(symmetry).lower()}\n" if dimension == 3 else "")
+    counts = f"[mesh.coarse]\nnx = {nx}\nny_fluid = 1\nny_solid = 2\n" + ("nz = 2\n" if dimension == 3 else "")
+    return geo.loads(f'[case]\nname = "fig3b"\nsystem = "table1"\n[geometry]\n{geom}{extra}{counts}', "small.toml")
+
+
+def _check_measures(g, scene, layer_rtol=2e-3):
+    """Every expected tag present with its exact measure; exact values recomputed here from the scene."""
+    info = g.info
+    mm = 1.0 / g.length_scale
+    L, H = scene.L * mm, scene.H * mm
+    span = 1.0 if scene.W is None else scene.W * mm * (1 if scene.symmetry else 2)
+    x, d = g.x_nodes, g.delta_nodes
+    solid = np.trapezoid(d, x) if hasattr(np, "trapezoid") else np.trapz(d, x)
+    exact_vol = {"fluid": 2 * L * H * span, "solid": solid * span}
+    for region, value in exact_vol.items():
+        assert info["volume"][region] == pytest.approx(value, rel=RTOL), region
+        assert info["expected_volume"][region] == pytest.approx(value, rel=1e-12), region
+    names = tags.facet_names(scene.dimension, scene.symmetry)
+    assert set(info["area"]) == set(names)
+    assert set(info["tags"]) == set(names) | {"fluid", "solid"}
+    found = set(np.unique(g.facet_tags.values).tolist())
+    found = set().union(*g.mesh.comm.allgather(found))
+    assert found == {tags.NAMES[n] for n in names}
+    for name in names:
+        assert info["facets"][name] > 0, name
+        assert info["area"][name] == pytest.approx(info["expected_area"][name], rel=RTOL), name
+    assert info["expected_area"]["inlet"] == pytest.approx(H * span, rel=1e-12)
+    assert info["expected_area"]["bottom"] == pytest.approx(2 * L * span, rel=1e-12)
+    # the discretised layer is the design's: node thicknesses equal Delta(x) of ehd_reduced
+    raw = scene.delta(x * g.length_scale) * mm
+    np.testing.assert_allclose(d, np.maximum(raw, scene.mesh.thin_floor * scene.Delta_max * mm), rtol=1e-12)
+    assert info["solid_volume_continuous"] == pytest.approx(exact_vol["solid"], rel=layer_rtol)
+    assert info["platform"]["max_node_deviation"] < 1e-12 * L
+    assert info["min_scaled_jacobian"]["overall"] > 0
+
+
+@pytest.mark.parametrize("name", APPENDIX)
+def test_appendix_scene_coarse_mesh_is_tagged_measured_and_valid(name):
+    scene = geo.load(SCENES / f"{name}.toml")
+    g = geo.build(scene, level="coarse")
+    _check_measures(g, scene)
+    counts = scene.mesh.counts("coarse")
+    cells = counts.nx * (counts.ny_fluid + counts.ny_solid) * (1 if counts.nz is None else counts.nz)
+    assert g.info["cells"]["total"] == cells
+    assert g.info["cells"]["fluid"] == counts.nx * counts.ny_fluid * (counts.nz or 1)
+    assert g.mesh.topology.cell_name() == ("quadrilateral" if scene.dimension == 2 else "hexahedron")
+    assert g.unit == "mm" and g.info["unit"] == "mm" and g.length_scale == 1e-3
+    assert g.info["clamped"]["count"] == 0
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("dimension, symmetry", [(2, False), (3, True), (3, False)])
+def test_build_distributes_and_measures_on_all_ranks(dimension, symmetry):
+    from mpi4py import MPI
+
+    scene = _small(dimension, symmetry)
+    g = geo.build(scene, comm=MPI.COMM_WORLD)
+    _check_measures(g, scene, layer_rtol=0.05)
+    assert g.info == MPI.COMM_WORLD.bcast(g.info, root=0)
+    local = g.mesh.topology.index_map(g.mesh.topology.dim).size_local
+    assert MPI.COMM_WORLD.allreduce(local) == g.info["cells"]["total"]
+    if MPI.COMM_WORLD.size > 1:
+        assert 0 < local < g.info["cells"]["total"]
+
+
+def test_interface_is_conforming_with_shared_nodes():
+    """Every interface facet has one fluid and one solid cell."""
+    g = geo.build(_small(3, True))
+    msh = g.mesh
+    tdim = msh.topology.dim
+    msh.topology.create_connectivity(tdim - 1, tdim)
+    f2c = msh.topology.connectivity(tdim - 1, tdim)
+    region = np.zeros(msh.topology.index_map(tdim).size_local + msh.topology.index_map(tdim).num_ghosts, dtype=int)
+    region[g.cell_tags.indices] = g.cell_tags.values
+    for f in g.facets("interface"):
+        assert sorted(region[f2c.links(f)]) == [tags.FLUID, tags.SOLID]
+
+
+def test_levels_refine_every_direction_by_two_with_nested_nodes():
+    scene = _small(2, nx=10)
+    a, b = geo.build(scene, level="coarse"), geo.build(scene, level="medium")
+    assert b.info["cells"]["fluid"] == 4 * a.info["cells"]["fluid"]
+    assert b.info["cells"]["solid"] == 4 * a.info["cells"]["solid"]
+    np.testing.assert_array_equal(b.x_nodes[::2], a.x_nodes)
+    assert b.info["platform"]["max_deviation_between_nodes"] < a.info["platform"]["max_deviation_between_nodes"]
+
+
+def test_thin_spots_are_lifted_reported_and_never_degenerate(caplog):
+    """fig3b's thinnest point is 5.2% of its maximum: a 6% floor lifts the nodes around it."""
+    scene = _small(2, nx=40, extra="[mesh]\nthin_floor = 0.06\n")
+    with caplog.at_level("WARNING", logger="geo"):
+        g = geo.build(scene)
+    c = g.info["clamped"]
+    assert c["count"] > 0 and c["x_range"][0] <= c["x_range"][1]
+    assert g.delta_nodes.min() == pytest.approx(0.06 * scene.Delta_max * 1e3, rel=1e-12)
+    assert g.info["min_scaled_jacobian"]["overall"] > 0
+    _check_measures(g, scene, layer_rtol=0.05)
+    if g.mesh.comm.rank == 0:
+        assert "thin spots" in caplog.text
+
+
+def test_zero_thickness_profile_is_lifted_to_a_valid_mesh():
+    x = np.linspace(-50.0, 50.0, 21)
+    raw = np.clip(np.abs(x) / 25.0 - 0.5, 0.0, None)  # zero over the middle fifth
+    g = geo.build_samples(x, raw, L=50.0, H=0.01, ny_fluid=1, ny_solid=2, thin_floor=0.01)
+    assert g.info["clamped"]["count"] == 5
+    assert g.info["clamped"]["x_range"] == pytest.approx([-10.0, 10.0])
+    assert g.info["min_scaled_jacobian"]["overall"] > 0
+    assert g.info["volume"]["solid"] == pytest.approx(g.info["expected_volume"]["solid"], rel=RTOL)
+
+
+@pytest.mark.parametrize("x, delta, kw, needle", [
+    (np.linspace(-1, 1, 5), [1, 1, -0.2, 1, 1], {}, "-0.2"),
+    (np.linspace(-1, 1, 5), [1, 1, np.nan, 1, 1], {}, "nan"),
+    ([-1, 0.5, 0.0, 0.6, 1], [1] * 5, {}, "strictly increasing"),
+    (np.linspace(-1, 1, 5), [1] * 5, dict(ny_fluid=0), "ny_fluid"),
+    (np.linspace(-1, 1, 5), [1] * 5, dict(ny_solid=0), "ny_solid"),
+    (np.linspace(-1, 1, 5), [1] * 5, dict(L=2.0), "from -L"),
+    (np.linspace(-1, 1, 5), [1] * 5, dict(z=[0.0, 0.5, 0.5]), "z nodes"),
+])
+def test_bad_inputs_raise_naming_the_value(x, delta, kw, needle):
+    args = dict(L=1.0, H=0.01, ny_fluid=1, ny_solid=1) | kw
+    with pytest.raises(ValueError, match=needle):
+        geo.build_samples(np.asarray(x, float), np.asarray(delta, float), **args)
+
+
+def test_unknown_or_absent_region_names_are_errors():
+    g = geo.build(_small(3, symmetry=False))
+    assert g.facets("solid_side").size > 0 and g.cells("fluid").size > 0
+    with pytest.raises(ValueError, match="unknown region name 'flud'"):
+        g.cells("flud")
+    with pytest.raises(ValueError, match="not in this mesh"):
+        g.facets("fluid_symmetry")
+    with pytest.raises(ValueError, match="facet region"):
+        g.cells("inlet")
+
+
+def test_cli_writes_msh_xdmf_png_json(tmp_path):
+    out = tmp_path / "mesh"
+    scene = SCENES / "fig3b-table1-2d.toml"
+    r = subprocess.run([sys.executable, "-m", "geo", "mesh", str(scene), "--level", "coarse", "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert {p.name for p in out.iterdir()} >= {"mesh.msh", "mesh.xdmf", "mesh.h5", "mesh.png", "mesh.json"}
+    info = json.loads((out / "mesh.json").read_text())
+    for key in ("cells", "volume", "expected_volume", "min_scaled_jacobian", "tags", "clamped", "unit"):
+        assert key in info
+    assert info["unit"] == "mm" and info["tags"]["interface"] == tags.INTERFACE
+    assert (out / "mesh.png").stat().st_size > 10_000
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left behind
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('[case]\nname = "fig3b"\nsystem = "table1"\n[geometry]\ndimension = 2\ncolour = 1\n', "colour"),
+    ('[case]\nname = "fig3b"\nsystem = "table1"\n[geometry]\ndimension = 2\n[mesh.coarse]\nnx = 0\n', "nx"),
+])
+def test_cli_bad_scene_exits_nonzero_naming_key_and_file(tmp_path, text, needle):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    r = subprocess.run([sys.executable, "-m", "geo", "mesh", str(bad), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 1
+    assert needle in r.stderr and str(bad) in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
