@@ -20,6 +20,8 @@ def main(argv=None) -> int:
     r.add_argument("--nu", type=float, help="override the layer's Poisson ratio (stability sweeps)")
     r.add_argument("--flow-factor", type=float, help="flow rate over the design's, outlet pressure held")
     r.add_argument("--thin-floor", type=float, help="override the mesh's thin-spot floor (fraction of max)")
+    r.add_argument("--layer-ends", choices=("rollers", "free", "clamped"), help="override the layer's end faces")
+    r.add_argument("--layer-sides", choices=("free", "clamped", "rollers"), help="override the layer's side faces")
     sub.add_parser("bench", help="cost and error per mesh level (see ehd3d.bench)", add_help=False)
     if argv is None:
         argv = sys.argv[1:]
@@ -35,7 +37,8 @@ def main(argv=None) -> int:
         from .run import run
         try:
             ov = dict(fields=False if args.no_fields else None, png=False if args.no_png else None, nu=args.nu,
-                      flow_factor=args.flow_factor, thin_floor=args.thin_floor)
+                      flow_factor=args.flow_factor, thin_floor=args.thin_floor,
+                      layer_ends=args.layer_ends, layer_sides=args.layer_sides)
             info = run(args.scene, args.out, level=args.level, overrides={k: v for k, v in ov.items() if v is not None})
         except (ValueError, FileNotFoundError) as exc:
             print(f"error: {exc}", file=sys.stderr)

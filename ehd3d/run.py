@@ -89,7 +89,7 @@ def physics_of(scene):
                    layer_sides=b.layer_sides or "free")
 
 
-OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor")
+OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor", "layer_ends", "layer_sides")
 
 
 def _apply_overrides(scene, overrides):
@@ -164,6 +164,9 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
         phys.nu = float(ov["nu"])
     if ov.get("flow_factor") is not None:
         phys.flux *= float(ov["flow_factor"])
+    for key in ("layer_ends", "layer_sides"):
+        if ov.get(key) is not None:
+            setattr(phys, key, ov[key])
     log(f"ehd3d: {Path(scene_path).name} level {level}: {scene.dimension}D, ranks {comm.size}, "
         f"p0 = {phys.p0:.6g} Pa, flux = {phys.flux:.6g} mm^{scene.dimension}/s")
     t0 = time.perf_counter()

@@ -25,7 +25,7 @@ It writes ``validation/report.md`` with the table, ``validation/gap_midplane.png
 (gap curves per case, as the paper's appendix figure, with the span-wise gaps
 as insets), ``validation/work_precision.png`` (error against run time for the
 3D levels and the reduced model) and ``validation/summary.json``. The
-stability sweep (fig3b, Table I, W = L, coarse level) adds nu = 0.499, the
+stability sweep (fig3b, Table I, W = L, medium level) adds nu = 0.499, the
 thin-spot floor at 0.5 % and 2 %, and twice the design flow rate, each with
 its numbers or its recorded failure.
 """
@@ -47,6 +47,10 @@ ROOT = Path(__file__).resolve().parents[1]
 APPENDIX = tuple(f"{c}-{t}-{w}" for c in ("fig3b", "fig6a") for t in ("table1", "table2") for w in ("wL", "wL10", "2d"))
 STABILITY = (("nu=0.499", ["--nu", "0.499"]), ("thin floor 0.5 %", ["--thin-floor", "0.005"]),
              ("thin floor 2 %", ["--thin-floor", "0.02"]), ("2 x design flow rate", ["--flow-factor", "2"]))
+SENSITIVITY = (("fig3b-table1-2d", "medium", "layer ends free", ["--layer-ends", "free"]),
+               ("fig3b-table1-2d", "medium", "layer ends clamped", ["--layer-ends", "clamped"]),
+               ("fig3b-table1-wL", "medium", "layer sides clamped", ["--layer-sides", "clamped"]),
+               ("fig3b-table1-wL", "medium", "layer sides rollers (plane strain)", ["--layer-sides", "rollers"]))
 R = 2.0
 
 
@@ -157,7 +161,7 @@ def _fmt(v, f="{:.2e}"):
     return "–" if v is None else f.format(v)
 
 
-def report(results, stability, levels, ranks, total_s, out: Path):
+def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
     lines = ["# Validation: 3D and 2D references against the reduced model", "",
              f"Written by `python3 -m ehd3d validate` (levels {', '.join(levels)}, {ranks} MPI rank(s)); "
              f"total {total_s / 60:.1f} min on this machine (2 cores). Gap = deformed height / H at the "
@@ -183,13 +187,20 @@ def report(results, stability, levels, ranks, total_s, out: Path):
         lines.append(f"| {r['scene']} | {p} | {_fmt(gmax and 100 * gmax, '{:.3f} %')} | {r['diff_max']:.2e} "
                      f"({r['x_of_diff_max']:.2f}) | {r['diff_l2']:.2e} | {within} | {span} | {walls} | {dofs} | {its} | "
                      f"{_fmt(fin and fin['peak_mb'], '{:.0f}')} | {_fmt(r.get('reduced_time_s') and 1e3 * r['reduced_time_s'], '{:.1f}')} |")
-    lines += ["", "## Stability sweep (fig3b, Table I, W = L, coarse level)", "",
+    lines += ["", "## Stability sweep (fig3b, Table I, W = L, medium level)", "",
               "| variant | converged | iterations | gap reduced - 3D, max | wall (s) | reason |", "|---|---|---|---|---|---|"]
     for name, info in stability:
         gd = (info.get("gap_difference") or {}).get("max")
         lines.append(f"| {name} | {'yes' if info.get('converged') else 'no'} | "
                      f"{info.get('coupling', {}).get('iterations', '–')} | {_fmt(gd)} | "
                      f"{_fmt(info.get('wall_time_s'), '{:.1f}')} | {info.get('error') or ''} |")
+    lines += ["", "## Boundary-condition sensitivity (DESIGN.md section 4; defaults: rollers at the layer ends, free sides)", "",
+              "| scene | level | variant | converged | gap reduced - 3D, max | L2 | wall (s) | reason |",
+              "|---|---|---|---|---|---|---|---|"]
+    for scene, level, name, info in sensitivity:
+        gd = info.get("gap_difference") or {}
+        lines.append(f"| {scene} | {level} | {name} | {'yes' if info.get('converged') else 'no'} | {_fmt(gd.get('max'))} | "
+                     f"{_fmt(gd.get('l2'))} | {_fmt(info.get('wall_time_s'), '{:.1f}')} | {info.get('error') or ''} |")
     lines += ["", "![midplane gap](gap_midplane.png)", "", "![work-precision](work_precision.png)", ""]
     _atomic(out / "report.md", "\n".join(lines))
     return "\n".join(lines)
@@ -272,16 +283,23 @@ def main(argv=None) -> int:
         for lv in args.levels:
             runs[lv] = (runs[lv][0], _run(scene, lv, runs[lv][0], args.ranks, reuse=args.reuse))
         results.append(analyse(name, runs, args.levels))
-    stability = []
+    stability, sensitivity = [], []
     if not args.no_stability:
         base = ROOT / "scenes" / "fig3b-table1-wL.toml"
         for label, extra in STABILITY:
             d = out / "runs" / ("stability-" + label.replace(" ", "-").replace("=", "").replace("%", "pc").replace(".", "p"))
-            stability.append((label, _run(base, "coarse", d, args.ranks, extra, reuse=args.reuse)))
+            stability.append((label, _run(base, "medium", d, args.ranks, extra, reuse=args.reuse)))
+        for scene, level, label, extra in SENSITIVITY:
+            if scene not in args.scenes:
+                continue
+            d = out / "runs" / ("sensitivity-" + scene + "-" + label.split(" (")[0].replace(" ", "-"))
+            sensitivity.append((scene, level, label, _run(ROOT / "scenes" / f"{scene}.toml", level, d, args.ranks, extra,
+                                                          reuse=args.reuse)))
     total = time.perf_counter() - t0
     plots(results, out)
-    text = report(results, stability, args.levels, args.ranks, total, out)
+    text = report(results, stability, sensitivity, args.levels, args.ranks, total, out)
     _atomic(out / "summary.json", json.dumps(dict(results=results, stability=[(n, i) for n, i in stability],
+                                                  sensitivity=[(s, lv, n, i) for s, lv, n, i in sensitivity],
                                                   total_s=total), indent=1, default=float))
     print(text)
     print(f"validate: wrote {out / 'report.md'} in {total / 60:.1f} min")

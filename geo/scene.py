@@ -455,7 +455,7 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
         r.forbid("z_grading", "in a 2D scene (dimension = 2)")
         zg = None
     else:
-        zg = r.take("z_grading", float, 4.0, lo=1.0, hi=1000.0)
+        zg = r.take("z_grading", float, 4.0, lo=1.0, hi=1e6)
     c = r.sub("coarse")
     default = Counts(40, 2, 3, 4 if dim == 3 else None)
     if c is None:
