@@ -17,12 +17,12 @@ import json
 import os
 import platform
 import sys
-import tempfile
 import time
 
 import numpy as np
 
 from . import cases, model
+from ._io import save_figure
 from .forward import solve
 
 FD_N = (101, 301, 1001, 3001, 10001, 30001, 100001)
@@ -117,15 +117,7 @@ def plot(rows, path):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=d)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=130)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    save_figure(fig, path, dpi=130)
 
 
 def main(argv=None) -> int:

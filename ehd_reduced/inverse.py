@@ -103,7 +103,7 @@ def _grid(x, kappa):
 _SPLINE_POINTS = 8001
 
 
-def _fast(fn, lo, hi):
+def _fast(fn, lo, hi, floor=None):
     """A quintic spline through ``fn`` on a fine uniform grid: the designed function as a
     cheap callable (evaluation O(1) per point; error of order h^6, below 1e-10 for the
     paper's cases, checked by the round-trip tests)."""
@@ -111,7 +111,8 @@ def _fast(fn, lo, hi):
     spl = make_interp_spline(xs, fn(xs), k=5)
 
     def out(z):
-        return spl(np.clip(np.asarray(z, dtype=float), lo, hi))
+        v = spl(np.clip(np.asarray(z, dtype=float), lo, hi))
+        return v if floor is None else np.maximum(v, floor)  # a spline may undershoot a bound by round-off
     return out
 
 
@@ -136,6 +137,8 @@ def _regularise_slip(bb_fn, lo, hi, x, b_cap, regularize, problem):
     steps = []
     bmin, xmin, bmax, xmax = _extremum(bb_fn, lo, hi, x)
     shift = 0.0
+    if bmin < 0.0 and bmin > -1e-12 * max(1.0, bmax):
+        bmin = 0.0  # round-off in a zero slip, not a target that needs negative slip
     if bmin < 0.0:
         if not regularize:
             raise InfeasibleTargetError(f"needs negative slip (b/H = {bmin:.4g}) in inverse {problem}", xmin)
@@ -151,7 +154,7 @@ def _regularise_slip(bb_fn, lo, hi, x, b_cap, regularize, problem):
 
     def exact(z):
         return np.maximum((bb_fn(z) + shift) * scale, 0.0)
-    return _fast(exact, lo, hi), steps
+    return _fast(exact, lo, hi, floor=0.0), steps
 
 
 def inverse_c(shear, gap, *, kappa, x=None, b_cap=10.0, regularize=True, interp="pchip") -> SlipDesign:

@@ -32,8 +32,6 @@ name in the target directory and renamed into place.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -44,6 +42,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from . import cases, fields
+from ._io import save_figure
 
 __all__ = ["CASE_FIGURES", "FIGURES", "case_figure", "sweeps_figure", "centreline_figure",
            "pressure_drop_figure", "save", "make_all"]
@@ -332,21 +331,7 @@ def pressure_drop_figure(system="table1", q=None) -> Figure:
 # ------------------------------------------------------------ output
 def save(fig: Figure, path) -> Path:
     """Write ``fig`` as PNG to ``path`` atomically (temporary file in the same directory, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a figure is meant to be read by others
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    return save_figure(fig, path, dpi=DPI)
 
 
 def make_figure(name: str, system="table1", results: dict | None = None) -> Figure:

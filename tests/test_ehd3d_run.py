@@ -1,7 +1,6 @@
 """The scene runner end to end: outputs, failure handling, invalid scenes."""
 import csv
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path

@@ -5,7 +5,7 @@ import pytest
 
 from ehd_reduced import InfeasibleTargetError, inverse_a, inverse_b, inverse_c, solve
 
-hyp = pytest.importorskip  # hypothesis is optional on the host; see test_property_* below
+
 
 GAMMA, KAPPA, PHI0, BETA = 2e-4, 0.2, 2.846e-6, 0.02
 COMMON = dict(gamma=GAMMA, kappa=KAPPA)
@@ -106,7 +106,7 @@ def test_inverse_c_then_b_gives_the_target_shear_and_gap():
 
 
 def test_property_random_smooth_targets_round_trip():
-    hypothesis = pytest.importorskip("hypothesis")
+    pytest.importorskip("hypothesis")
     from hypothesis import given, settings, strategies as st
 
     @settings(max_examples=25, deadline=None)

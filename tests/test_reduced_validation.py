@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from ehd_reduced import System, TABLE1, inverse_a, inverse_b, inverse_c, lame, solve
+from ehd_reduced import TABLE1, inverse_a, inverse_b, inverse_c, lame, solve
 from ehd_reduced.params import Dimensionless, system
 
 KW = dict(gamma=2e-4, kappa=0.2, phi0=2.846e-6, p0_bar=35.0)
