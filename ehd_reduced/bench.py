@@ -96,7 +96,7 @@ def format_table(rows, tcurve) -> str:
         lines.append(f"| {pname}: auto (rtol 1e-8) vs fd-newton n=1001 | error {au['error']:.1e} vs {fd['error']:.1e} "
                      f"({fd['error'] / max(au['error'], 1e-300):.0e}x smaller), time {au['time_s'] * 1e3:.2f} vs "
                      f"{fd['time_s'] * 1e3:.2f} ms |")
-    lines.append(f"| 100-point pressure-drop curve (fig4b, profiled) | {tcurve:.3f} s |")
+    lines.append(f"| 100-point pressure-drop curve (fig4b, profiled; the case design cached) | {tcurve:.3f} s |")
     return "\n".join(lines)
 
 

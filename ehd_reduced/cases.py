@@ -22,6 +22,7 @@ since its beta is 0.02 like fig4b's.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -147,6 +148,27 @@ def _resolve_system(system) -> tuple[str, System]:
 
 
 def run(name: str, system="table1", x=None) -> CaseResult:
+    """Build and solve a paper case by name (see the module docstring); results for a named
+    system on the default grid are cached (they are immutable).
+
+    Parameters
+    ----------
+    name : one of :data:`NAMES`.
+    system : ``"table1"``, ``"table2"`` or a :class:`~ehd_reduced.params.System`
+        whose kappa is 0.2.
+    x : output grid on [-5, 5] (default 1001 points).
+    """
+    if x is None and isinstance(system, str):
+        return _run_cached(name, system)
+    return _run(name, system, x)
+
+
+@functools.lru_cache(maxsize=64)
+def _run_cached(name, system):
+    return _run(name, system, None)
+
+
+def _run(name: str, system="table1", x=None) -> CaseResult:
     """Build and solve a paper case by name (see the module docstring).
 
     Parameters
