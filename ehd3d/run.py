@@ -24,11 +24,11 @@ import resource
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from ehd_reduced._io import atomic_path, save_figure, write_text
 
 from . import units
 
@@ -56,11 +56,7 @@ def _versions():
 
 
 def _atomic_text(path: Path, text: str):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    write_text(path, text)
 
 
 def _csv(path: Path, header, cols):
@@ -99,6 +95,12 @@ def _apply_overrides(scene, overrides):
     unknown = set(o) - set(OVERRIDES)
     if unknown:
         raise ValueError(f"unknown override(s) {sorted(unknown)}; allowed: {OVERRIDES}")
+    if o.get("nu") is not None and not 0.0 <= float(o["nu"]) < 0.5:
+        raise ValueError(f"nu must lie in [0, 0.5); got {o['nu']!r}")
+    if o.get("flow_factor") is not None and not float(o["flow_factor"]) > 0.0:
+        raise ValueError(f"flow_factor must be > 0; got {o['flow_factor']!r}")
+    if o.get("thin_floor") is not None and not 0.0 < float(o["thin_floor"]) < 1.0:
+        raise ValueError(f"thin_floor must lie in (0, 1); got {o['thin_floor']!r}")
     out = {k: o[k] for k in ("fields", "png") if o.get(k) is not None}
     if out:
         scene = dataclasses.replace(scene, output=dataclasses.replace(scene.output, **out))
@@ -264,7 +266,7 @@ def _write_fields(pb, out: Path, comm):
     from dolfinx import fem
     from dolfinx.io import VTXWriter
     fields = out / "fields"
-    tmp = out / f".fields.tmp"
+    tmp = out / ".fields.tmp"
     if comm.rank == 0:
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
@@ -329,11 +331,7 @@ def _gap_png(path: Path, xm, gm, gr, scene, info):
     ax2.set_xlabel("x = x*/(kappa L)")
     ax2.axhline(0.0, color="0.7", lw=0.8)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".gap.", suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=120)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    save_figure(fig, path)
 
 
 def _layer_png(pb, path: Path, comm):
@@ -371,9 +369,6 @@ def _layer_png(pb, path: Path, comm):
         pl.view_xy()
     else:
         pl.view_isometric()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".layer.", suffix=".png")
-    os.close(fd)
-    pl.screenshot(tmp)
+    with atomic_path(path) as tmp:
+        pl.screenshot(tmp)
     pl.close()
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)

@@ -34,14 +34,13 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from ehd_reduced._io import save_figure, write_text
 
 ROOT = Path(__file__).resolve().parents[1]
 APPENDIX = tuple(f"{c}-{t}-{w}" for c in ("fig3b", "fig6a") for t in ("table1", "table2") for w in ("wL", "wL10", "2d"))
@@ -50,7 +49,11 @@ STABILITY = (("nu=0.499", ["--nu", "0.499"]), ("thin floor 0.5 %", ["--thin-floo
 SENSITIVITY = (("fig3b-table1-2d", "medium", "layer ends free", ["--layer-ends", "free"]),
                ("fig3b-table1-2d", "medium", "layer ends clamped", ["--layer-ends", "clamped"]),
                ("fig3b-table1-wL", "medium", "layer sides clamped", ["--layer-sides", "clamped"]),
-               ("fig3b-table1-wL", "medium", "layer sides rollers (plane strain)", ["--layer-sides", "rollers"]))
+               ("fig3b-table1-wL", "medium", "layer sides rollers (plane strain)", ["--layer-sides", "rollers"]),
+               ("fig3b-table1-wL10", "medium", "layer sides clamped", ["--layer-sides", "clamped"]),
+               ("fig3b-table2-wL10", "medium", "layer sides clamped", ["--layer-sides", "clamped"]),
+               ("fig6a-table1-wL10", "medium", "layer sides clamped", ["--layer-sides", "clamped"]),
+               ("fig6a-table2-wL10", "medium", "layer sides clamped", ["--layer-sides", "clamped"]))
 R = 2.0
 
 
@@ -64,6 +67,7 @@ def _run(scene, level, out, ranks, extra=(), reuse=False):
     if reuse and (out / "run.json").exists():
         info = json.loads((out / "run.json").read_text())
         if info.get("converged"):
+            info["reused"] = True
             return info
     cmd = ["mpirun", "-n", str(ranks), sys.executable, "-m", "ehd3d", "run", str(scene), "--level", level,
            "--out", str(out), "--no-fields", "--no-png", *extra]
@@ -101,6 +105,7 @@ def analyse(name, runs, levels):
     for lv in levels:
         d, info = runs[lv]
         res["levels"][lv] = dict(converged=bool(info.get("converged")), error=info.get("error"),
+                                 reused=bool(info.get("reused")),
                                  wall_s=info.get("wall_time_s"), dofs=info.get("dofs"),
                                  iterations=info.get("coupling", {}).get("iterations"),
                                  peak_mb=(info.get("peak_rss_mb") or {}).get("sum"))
@@ -142,29 +147,26 @@ def analyse(name, runs, levels):
 
 
 def _atomic(path: Path, text: str | None = None, fig=None):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        if fig is not None:
-            fig.savefig(tmp, dpi=120)
-        else:
-            Path(tmp).write_text(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    if fig is not None:
+        save_figure(fig, path)
+    else:
+        write_text(path, text)
 
 
 def _fmt(v, f="{:.2e}"):
     return "–" if v is None else f.format(v)
 
 
+def reused_note(results, stability):
+    n = sum(1 for r in results for lv in r["levels"].values() if lv.get("reused"))
+    n += sum(1 for _, i in stability if i.get("reused"))
+    return "" if n == 0 else f" for this invocation, which reused {n} converged runs of an earlier one (their wall times are their own)"
+
+
 def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
     lines = ["# Validation: 3D and 2D references against the reduced model", "",
              f"Written by `python3 -m ehd3d validate` (levels {', '.join(levels)}, {ranks} MPI rank(s)); "
-             f"total {total_s / 60:.1f} min on this machine (2 cores). Gap = deformed height / H at the "
+             f"total {total_s / 60:.1f} min on this machine (2 cores){reused_note(results, stability)}. Gap = deformed height / H at the "
              "midplane z = 0; `gap_ext` is the Richardson extrapolation of the three finest levels, GCI the "
              "fine-grid convergence index (Celik et al. 2008), relative.", "",
              "| scene | observed order | GCI max | reduced - 3D: max (at x) | L2 | within GCI? | span-wise at x = 0: centre, max dev. | "
