@@ -2,7 +2,8 @@
 # make test   reduced-model tests in a fresh host venv, then every test inside
 #             the environment, then the MPI-marked tests on 2 ranks
 # make demo   the reduced model's figures into results/figures, then the 3D reference
-#             for fig3b (Table I, W = L, coarse level) on 2 MPI ranks into results/fig3b-table1-wL
+#             for fig3b (Table I, W = L, medium level: 0.4 % from the fine level) on 2 MPI
+#             ranks into results/fig3b-table1-wL
 # make validate  the twelve appendix scenes at three levels against the reduced model:
 #             validation/report.md (about half an hour on 2 cores)
 # make clean  remove what builds and tests leave in the checkout
@@ -47,7 +48,7 @@ test-mpi: env
 
 demo: env
 	$(RUN) python3 -m ehd_reduced figures --out results/figures
-	$(RUN) mpirun -n 2 python3 -m ehd3d run scenes/fig3b-table1-wL.toml --level coarse --out results/fig3b-table1-wL
+	$(RUN) mpirun -n 2 python3 -m ehd3d run scenes/fig3b-table1-wL.toml --level medium --out results/fig3b-table1-wL
 	@echo
 	@echo "make demo: reduced-model figures (paper figures 2-9) in results/figures/"
 	@echo "make demo: 3D reference of fig3b (Table I, W = L) in results/fig3b-table1-wL/:"

@@ -364,11 +364,12 @@ def _layer_png(pb, path: Path, comm):
     grid = blocks[0].merge(blocks[1:]) if len(blocks) > 1 else blocks[0]
     pl = pv.Plotter(off_screen=True, window_size=(1200, 500))
     pl.add_mesh(grid, scalars="u_y (mm)", cmap="viridis", show_edges=False)
-    pl.add_text("layer, deformed (y x 10), colour: u_y (mm)", font_size=10)
+    pl.add_text("layer, deformed (y x 10), seen from the channel side; colour: u_y (mm)", font_size=10)
     if pb.tdim == 2:
         pl.view_xy()
     else:
-        pl.view_isometric()
+        pl.view_vector((0.35, -1.0, 0.9), viewup=(0.0, 1.0, 0.0))  # from below: the interface face
+        pl.camera.zoom(1.3)
     with atomic_path(path) as tmp:
         pl.screenshot(tmp)
     pl.close()
