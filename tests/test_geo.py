@@ -32,7 +32,7 @@ def _small(dimension=3, symmetry=True, nx=8, extra=""):
     return geo.loads(f'[case]\nname = "fig3b"\nsystem = "table1"\n[geometry]\n{geom}{extra}{counts}', "small.toml")
 
 
-def _check_measures(g, scene, layer_rtol=2e-3):
+def _check_measures(g, scene, layer_rtol=4e-3):
     """Every expected tag present with its exact measure; exact values recomputed here from the scene."""
     info = g.info
     mm = 1.0 / g.length_scale
@@ -58,6 +58,8 @@ def _check_measures(g, scene, layer_rtol=2e-3):
     # the discretised layer is the design's: node thicknesses equal Delta(x) of ehd_reduced
     raw = scene.delta(x * g.length_scale) * mm
     np.testing.assert_allclose(d, np.maximum(raw, scene.mesh.thin_floor * scene.Delta_max * mm), rtol=1e-12)
+    # the polyline's volume against the continuous Delta: second order in nx, 2.7e-3 at the
+    # 3D scenes' coarse nx = 20, 1.5e-4 at the 2D scenes' nx = 40
     assert info["solid_volume_continuous"] == pytest.approx(exact_vol["solid"], rel=layer_rtol)
     assert info["platform"]["max_node_deviation"] < 1e-12 * L
     assert info["min_scaled_jacobian"]["overall"] > 0
