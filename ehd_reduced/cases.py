@@ -168,16 +168,8 @@ def _run_cached(name, system):
     return _run(name, system, None)
 
 
-def _run(name: str, system="table1", x=None) -> CaseResult:
-    """Build and solve a paper case by name (see the module docstring).
-
-    Parameters
-    ----------
-    name : one of :data:`NAMES`.
-    system : ``"table1"``, ``"table2"`` or a :class:`~ehd_reduced.params.System`
-        whose kappa is 0.2.
-    x : output grid on [-5, 5] (default 1001 points).
-    """
+def _run(name, system, x) -> CaseResult:
+    """:func:`run` without the cache."""
     if name not in CAPTIONS:
         raise ValueError(f"case must be one of {list(NAMES)}; got {name!r}")
     sname, sysm = _resolve_system(system)
