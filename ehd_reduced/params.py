@@ -69,6 +69,15 @@ class System:
         if self.p0 is not None:
             v.finite("p0", self.p0)
 
+    @classmethod
+    def from_lame(cls, *, lam: float, G: float, **fields) -> "System":
+        """A system given the Lame parameters lambda >= 0 and G > 0 (Pa) instead of E and nu."""
+        lam = v.nonnegative("lam", lam, unit="Pa")
+        G = v.positive("G", G, unit="Pa")
+        E = G * (3 * lam + 2 * G) / (lam + G)
+        nu = lam / (2 * (lam + G))
+        return cls(E=E, nu=nu, **fields)
+
     @property
     def lam(self) -> float:
         """First Lame parameter lambda (Pa)."""

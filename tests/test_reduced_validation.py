@@ -114,3 +114,12 @@ def test_table_values():
     assert TABLE1.reynolds == pytest.approx(2e-4 / 0.2 * 1e3 * 6.25e-10 / 1e-3)
     sys_p0 = TABLE1.with_(p0=137.0 * TABLE1.pressure_scale)
     assert sys_p0.dimensionless().p0_bar == pytest.approx(137.0)
+
+
+def test_system_from_lame_parameters():
+    lam, G = TABLE1.lam, TABLE1.G
+    s = type(TABLE1).from_lame(lam=lam, G=G, L=0.05, H=10e-6, Delta_max=1e-3, mu=1e-3, rho=1e3, Q=6.25e-10)
+    assert s.E == pytest.approx(TABLE1.E) and s.nu == pytest.approx(TABLE1.nu)
+    assert s.dimensionless().phi0 == pytest.approx(TABLE1.dimensionless().phi0)
+    with pytest.raises(ValueError, match=r"G must be > 0 \(Pa\)"):
+        type(TABLE1).from_lame(lam=1e3, G=0.0, L=0.05, H=10e-6, Delta_max=1e-3, mu=1e-3, rho=1e3, Q=6.25e-10)
