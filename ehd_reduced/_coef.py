@@ -3,8 +3,8 @@
 A :class:`Coefficient` evaluates the input anywhere on the domain. Samples are
 interpolated: ``"pchip"`` (default; C1, monotone between samples, so steps do
 not overshoot and a positive xi stays positive) or ``"linear"`` (kinks kept
-exactly). Sampled coefficients report their sample nodes as breakpoints so
-that solvers can align their grids with them.
+exactly). Samples live on the output grid, which the Hermite-Simpson solver
+uses as its own, so the interpolant is smooth inside every interval.
 """
 from __future__ import annotations
 
@@ -29,11 +29,6 @@ class Coefficient:
     ys: np.ndarray | None = None
     interp: str = "pchip"
     _pchip: object = field(default=None, repr=False, compare=False)
-
-    @property
-    def smooth(self) -> bool:
-        """True when no sample grid constrains the solver (numbers and callables)."""
-        return self.kind != "samples"
 
     def __call__(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)

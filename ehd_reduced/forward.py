@@ -135,8 +135,9 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
         Target error relative to max |p| (auto, chebyshev, hermite-simpson, ivp).
     **options
         chebyshev: ``n`` (fixed size, no adaptivity), ``n_max`` (default 513),
-        ``breakpoints``; hermite-simpson: ``n`` (grid for non-sampled inputs,
-        default 1001), ``refine`` (fixed), ``max_points`` (default 4e6);
+        ``breakpoints``; auto and hermite-simpson (on the output grid x):
+        ``refine`` (fixed subdivision, no error control), ``max_points``
+        (default 4e6);
         fd-newton: ``n`` (default 1001), ``tol`` (default 1e-10), ``max_iter``.
 
     Returns
