@@ -64,7 +64,6 @@ class Fluid:
         cell = msh.basix_cell()
         self.W = fem.functionspace(msh, mixed_element([element("Lagrange", cell, 2, shape=(gdim,)),
                                                        element("Lagrange", cell, 1)]))
-        self.V, self.V_to_W = self.W.sub(0).collapse()
         self.w = fem.Function(self.W)
         self.p_in = fem.Constant(msh, PETSc.ScalarType(0.0))
         self.p0 = fem.Constant(msh, PETSc.ScalarType(p0))
@@ -118,7 +117,6 @@ class Fluid:
         zero = lambda: fem.Constant(msh, PETSc.ScalarType(0.0))
         walls = [facets["interface"]] + ([facets["side"]] if tdim == 3 else [])
         for comp in range(gdim):
-            Vc, _ = self.W.sub(0).sub(comp).collapse()
             for fs in walls:
                 dofs = fem.locate_dofs_topological(self.W.sub(0).sub(comp), fdim, fs)
                 bcs.append(fem.dirichletbc(zero(), dofs, self.W.sub(0).sub(comp)))
