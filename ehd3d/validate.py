@@ -246,15 +246,18 @@ def plots(results, out: Path):
     fig = Figure(figsize=(6.4, 4.6))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
+    from matplotlib import colormaps
+    cmap = colormaps["tab20"]
     for i, r in enumerate(results):
         if "level_errors" not in r:
             continue
+        col = cmap(i % 20)
         lv = r["levels"]
         t = [lv[k]["wall_s"] for k in r["level_errors"]]
         e = [max(v, 1e-8) for v in r["level_errors"].values()]
-        ax.loglog(t, e, "o-", ms=3, color=f"C{i % 10}", label=r["scene"])
+        ax.loglog(t, e, "o-", ms=3, color=col, label=r["scene"])
         if r.get("reduced_time_s"):
-            ax.loglog([r["reduced_time_s"]], [r["diff_max"]], "*", ms=9, color=f"C{i % 10}")
+            ax.loglog([r["reduced_time_s"]], [r["diff_max"]], "*", ms=9, color=col)
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel("max |gap - gap_ext| at z = 0")
     ax.set_title("error against run time: 3D/2D levels (o), reduced model (*)")
