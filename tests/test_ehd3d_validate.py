@@ -1,0 +1,62 @@
+"""The validation's grid-convergence analysis on manufactured level sequences
+(numpy only: runs on the host too)."""
+import json
+
+import numpy as np
+import pytest
+
+from ehd3d.validate import analyse, gci
+
+
+def _levels(exact, c, p, hs):
+    return [exact + c * h**p for h in hs]
+
+
+@pytest.mark.parametrize("p", [1.0, 2.0, 3.0])
+def test_gci_recovers_order_and_extrapolates_exactly(p):
+    x = np.linspace(-5, 5, 21)
+    exact = 2 - 0.95 * np.tanh(x)
+    c = 0.3 * np.cos(x) + 0.5
+    phis = _levels(exact, c, p, [0.4, 0.2, 0.1])
+    g = gci(phis)
+    assert g["p"] == pytest.approx(p, abs=1e-12)
+    assert not g["formal"]
+    np.testing.assert_allclose(g["ext"], exact, atol=1e-12)
+    # GCI_fine = 1.25 |e21| / (2^p - 1) / |phi1| bounds the true fine-level error
+    err = np.abs(phis[-1] - exact) / np.abs(phis[-1])
+    assert np.all(g["gci_rel"] >= err * (1 - 1e-12))
+    np.testing.assert_allclose(g["gci_rel"], 1.25 * err, rtol=1e-9)
+
+
+def test_gci_falls_back_to_the_formal_order_when_convergence_is_oscillatory():
+    x = np.linspace(0, 1, 5)
+    phis = [1 + 0.1 + 0 * x, 1 - 0.05 + 0 * x, 1 + 0.1 + 0 * x]  # ratio of differences 1: p = 0
+    g = gci(phis)
+    assert g["formal"] and g["p_used"] == 2.0
+
+
+def _write_run(d, x, g3, gr, converged=True):
+    d.mkdir(parents=True)
+    rows = ["x,gap_3d,gap_reduced"] + [f"{a:.15g},{b:.15g},{c:.15g}" for a, b, c in zip(x, g3, gr)]
+    (d / "gap_midplane.csv").write_text("\n".join(rows) + "\n")
+    info = dict(converged=converged, wall_time_s=1.0, dofs=dict(fluid=1, solid=1),
+                coupling=dict(iterations=8), peak_rss_mb=dict(sum=10.0), times_s=dict(reduced_solve_s=1e-3))
+    (d / "run.json").write_text(json.dumps(info))
+    return info
+
+
+def test_analyse_on_nested_levels(tmp_path):
+    exact = lambda x: 2 - 0.95 * np.tanh(x)
+    reduced = lambda x: exact(x) + 0.01 * np.exp(-x**2)  # a model difference of 0.01 at x = 0
+    runs = {}
+    for k, (lv, n, h) in enumerate((("coarse", 11, 0.4), ("medium", 21, 0.2), ("fine", 41, 0.1))):
+        x = np.linspace(-5, 5, n)
+        g3 = exact(x) + 0.5 * h**2 * np.cos(x)
+        d = tmp_path / lv
+        runs[lv] = (d, _write_run(d, x, g3, reduced(x)))
+    res = analyse("case", runs, ["coarse", "medium", "fine"])
+    assert res["p"] == pytest.approx(2.0, abs=1e-9)
+    assert res["diff_max"] == pytest.approx(0.01, rel=1e-9)
+    assert res["x_of_diff_max"] == pytest.approx(0.0)
+    assert res["level_errors"]["fine"] == pytest.approx(0.5 * 0.01, rel=1e-9)
+    assert res["gci_max"] > 0
