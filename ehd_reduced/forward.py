@@ -252,17 +252,21 @@ def _raise_failure(prob, method, exc, earlier=""):
     raise ConvergenceError(f"{pre}{method} did not converge{where}: {exc}") from None
 
 
-def _closure_point(prob):
-    """Integrate from the outlet; return x where the gap falls to ~0, or None."""
+def _integrate_from_outlet(prob, **kw):
+    """scipy's solve_ivp from the outlet to the inlet, stopping where the gap falls to 1e-6."""
     def fun(x, p):
         return prob.f(np.array([x]), p)
 
     def closing(x, p):
         return float(model.gap(p[0], prob.xi(np.array([x]))[0], prob.a)) - 1e-6
     closing.terminal = True
+    return solve_ivp(fun, (prob.hi, prob.lo), [prob.p0_bar], events=closing, **kw)
+
+
+def _closure_point(prob):
+    """Integrate from the outlet; return x where the gap falls to ~0, or None."""
     try:
-        s = solve_ivp(fun, (prob.hi, prob.lo), [prob.p0_bar], method="LSODA", rtol=1e-8, atol=1e-10,
-                      events=closing)
+        s = _integrate_from_outlet(prob, method="LSODA", rtol=1e-8, atol=1e-10)
     except Exception:
         return None
     if s.t_events and len(s.t_events[0]):
@@ -571,15 +575,9 @@ def _solve_fd(prob, n=1001, tol=1e-10, max_iter=100):
 
 # ------------------------------------------------------------------ IVP
 def _solve_ivp(prob, integrator="DOP853"):
-    def fun(x, p):
-        return prob.f(np.array([x]), p)
-
-    def closing(x, p):
-        return float(model.gap(p[0], prob.xi(np.array([x]))[0], prob.a)) - 1e-6
-    closing.terminal = True
     tol = prob.rtol
-    s = solve_ivp(fun, (prob.hi, prob.lo), [prob.p0_bar], method=integrator, rtol=tol,
-                  atol=tol * max(1.0, abs(prob.p0_bar)), dense_output=True, events=closing)
+    s = _integrate_from_outlet(prob, method=integrator, rtol=tol, atol=tol * max(1.0, abs(prob.p0_bar)),
+                               dense_output=True)
     if s.status == 1:
         raise _NotConverged("gap reached zero", float(s.t_events[0][0]))
     if not s.success:
