@@ -169,13 +169,13 @@ class FSIProblem:
         return np.concatenate(forces_dofs), np.concatenate(forces_vals)
 
     def interface_displacement(self):
-        self.s1.interpolate(self.solid.sol.sub(0) if self.solid.formulation == "mixed" else self.solid.sol)
-        bs = self.gdim
-        vals = self.s1.x.array.reshape(-1, bs)[self.s1_owned]
-        d = np.zeros((self.x_if.shape[0], bs))
-        k = itf.keys(self.S1.tabulate_dof_coordinates()[self.s1_owned], self.axes)
-        tk, tv = itf.allgather_table(self.comm, k, vals)
-        d[itf.lookup(self.if_keys, tk, "interface displacement")] = tv
+        """The layer's displacement at the interface vertices, in the canonical order
+        (each rank's owned values placed by the rows found at setup)."""
+        self.s1.interpolate(self.solid.displacement)
+        vals = self.s1.x.array.reshape(-1, self.gdim)[self.s1_owned]
+        d = np.zeros((self.x_if.shape[0], self.gdim))
+        for rows, v in zip(self.comm.allgather(self.s1_rows), self.comm.allgather(vals)):
+            d[rows] = v
         return d
 
     def evaluate(self, d, p_in_guess):

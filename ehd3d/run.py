@@ -283,7 +283,7 @@ def _write_fields(pb, out: Path, comm):
         w.write(0.0)
     S1 = pb.S1
     d = fem.Function(S1, name="displacement_mm")
-    d.interpolate(pb.solid.sol.sub(0) if pb.solid.formulation == "mixed" else pb.solid.sol)
+    d.interpolate(pb.solid.displacement)
     # the layer on its deformed configuration: move a copy of its geometry
     X = pb.smesh.geometry.x
     X0 = X.copy()
@@ -341,7 +341,7 @@ def _layer_png(pb, path: Path, comm):
     from dolfinx import fem
     S1 = pb.S1
     d = fem.Function(S1)
-    d.interpolate(pb.solid.sol.sub(0) if pb.solid.formulation == "mixed" else pb.solid.sol)
+    d.interpolate(pb.solid.displacement)
     topo, ctypes, geom = plot.vtk_mesh(S1)
     vals = d.x.array.reshape(-1, pb.gdim)
     n_owned = S1.dofmap.index_map.size_local

@@ -98,6 +98,11 @@ class Solid:
         self.G, self.lam = G, lam
 
     @property
+    def displacement(self):
+        """The displacement part of the solution (a view: no copy)."""
+        return self.sol.sub(0) if self.formulation == "mixed" else self.sol
+
+    @property
     def dofs(self) -> int:
         return self.S.dofmap.index_map.size_global * self.S.dofmap.index_map_bs
 
