@@ -148,7 +148,11 @@ class FSIProblem:
             sd, scd = fem.locate_dofs_topological((Sd.sub(c), Sc), fdim, sf["interface"])
             keep_s = sd < n_owned_S
             sk = itf.keys(Sc.tabulate_dof_coordinates()[scd[keep_s]], axes)
-            self.transfer.append((wd[keep], fk, sd[keep_s], sk))
+            # the table of fluid interface dofs (all ranks) and where each rank's entries sit in it
+            tk, _ = itf.allgather_table(self.comm, fk, np.zeros(len(fk)))
+            f_rows = itf.lookup(tk, fk, "force transfer")
+            s_rows = itf.lookup(tk, sk, "force transfer")
+            self.transfer.append((wd[keep], f_rows, len(tk), sd[keep_s], s_rows))
 
     # ------------------------------------------------------------ pieces
     def move_fluid(self, d):
@@ -161,11 +165,12 @@ class FSIProblem:
         """Nodal forces on the layer's interface dofs from the fluid's residual."""
         R = self.fluid.interface_reaction()
         forces_dofs, forces_vals = [], []
-        for wd, fk, sd, sk in self.transfer:
-            tk, tv = itf.allgather_table(self.comm, fk, -R[wd])
-            rows = itf.lookup(tk, sk, "force transfer")
+        for wd, f_rows, n, sd, s_rows in self.transfer:
+            table = np.zeros(n)
+            for rows, v in zip(self.comm.allgather(f_rows), self.comm.allgather(-R[wd])):
+                table[rows] = v
             forces_dofs.append(sd)
-            forces_vals.append(tv[rows])
+            forces_vals.append(table[s_rows])
         return np.concatenate(forces_dofs), np.concatenate(forces_vals)
 
     def interface_displacement(self):
