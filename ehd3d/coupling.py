@@ -23,7 +23,10 @@ class IQNILS:
         if self.r_prev is not None:
             self.V.insert(0, r - self.r_prev)
             self.W.insert(0, xt - self.xt_prev)
-            del self.V[self.max_columns:], self.W[self.max_columns:]
+            # at most max_columns, and never more than the unknowns: beyond that the columns
+            # are dependent and the minimum-norm least squares mixes in stale secant information
+            keep = min(self.max_columns, r.size)
+            del self.V[keep:], self.W[keep:]
         self.r_prev, self.xt_prev = r.copy(), xt.copy()
         if not self.V:
             return x + self.omega0 * r
