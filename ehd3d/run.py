@@ -12,16 +12,21 @@ Outputs (only what the scene asks for):
   velocity, pressure and the layer's displacement on the deformed configuration;
 * ``gap.png`` and ``layer.png`` (``[output] png``).
 
-Every file is written under a temporary name and renamed, and ``run.json`` is
-written last; a killed run leaves no ``run.json``, a failed one a ``run.json``
-with ``"converged": false`` and the reason, and the command exits non-zero.
+The inputs (scene, level, options, memory estimate, the reduced design) and
+the output directory are checked on every rank before anything is built: a
+bad one is an error naming the file, key or option (exit 2), and nothing is
+written. The outputs are built in a hidden directory beside DIR and swapped
+in whole (``ehd_reduced._io.OutputDir``): DIR is always either the previous
+complete result or the new one, never a mixture; a directory that this
+project did not make is never replaced; a second run into the same DIR
+while one is running is refused. A run that fails to converge exits 1 and
+leaves a previous result as it was (or, if DIR held none, only its
+``run.json`` with ``"converged": false`` and the reason).
 """
 from __future__ import annotations
 
 import json
-import os
 import resource
-import shutil
 import subprocess
 import sys
 import time
@@ -88,25 +93,47 @@ def physics_of(scene):
 OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor", "layer_ends", "layer_sides")
 
 
+def _finite(name, value, lo, hi, lo_open=False, hi_open=False):
+    """float(value) or ValueError naming the override and its range."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number; got {value!r}") from None
+    ok = np.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    if not ok:
+        rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        raise ValueError(f"{name} must lie in {rng}; got {value!r}")
+    return v
+
+
 def _apply_overrides(scene, overrides):
     """A scene with [output] and [mesh] settings replaced (the scene dataclasses are frozen)."""
     import dataclasses
+
+    from geo.scene import LAYER_ENDS, LAYER_SIDES
     o = dict(overrides or {})
     unknown = set(o) - set(OVERRIDES)
     if unknown:
         raise ValueError(f"unknown override(s) {sorted(unknown)}; allowed: {OVERRIDES}")
-    if o.get("nu") is not None and not 0.0 <= float(o["nu"]) < 0.5:
-        raise ValueError(f"nu must lie in [0, 0.5); got {o['nu']!r}")
-    if o.get("flow_factor") is not None and not float(o["flow_factor"]) > 0.0:
-        raise ValueError(f"flow_factor must be > 0; got {o['flow_factor']!r}")
-    if o.get("thin_floor") is not None and not 0.0 < float(o["thin_floor"]) < 1.0:
-        raise ValueError(f"thin_floor must lie in (0, 1); got {o['thin_floor']!r}")
+    if o.get("nu") is not None:
+        o["nu"] = _finite("--nu", o["nu"], 0.0, 0.5, hi_open=True)
+    if o.get("flow_factor") is not None:
+        o["flow_factor"] = _finite("--flow-factor", o["flow_factor"], 0.0, 1e6, lo_open=True)
+    if o.get("thin_floor") is not None:
+        o["thin_floor"] = _finite("--thin-floor", o["thin_floor"], 0.0, 1.0, lo_open=True, hi_open=True)
+    if o.get("layer_ends") is not None and o["layer_ends"] not in LAYER_ENDS:
+        raise ValueError(f"--layer-ends must be one of {', '.join(LAYER_ENDS)}; got {o['layer_ends']!r}")
+    if o.get("layer_sides") is not None:
+        if scene.dimension == 2:
+            raise ValueError(f"--layer-sides applies to 3D scenes only; {scene.source} is 2D")
+        if o["layer_sides"] not in LAYER_SIDES:
+            raise ValueError(f"--layer-sides must be one of {', '.join(LAYER_SIDES)}; got {o['layer_sides']!r}")
     out = {k: o[k] for k in ("fields", "png") if o.get(k) is not None}
     if out:
         scene = dataclasses.replace(scene, output=dataclasses.replace(scene.output, **out))
     if o.get("thin_floor") is not None:
         scene = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, thin_floor=float(o["thin_floor"])))
-    return scene
+    return scene, o
 
 
 def _reduced_for(scene, design, nu=None, flow_factor=None):
@@ -127,15 +154,48 @@ def _reduced_for(scene, design, nu=None, flow_factor=None):
     return red, sys2.pressure_scale
 
 
-def run(scene_path, out_dir, level=None, comm=None, overrides=None):
+def prepare(scene_path, level=None, overrides=None, ranks=1, memory_limit_gb=None):
+    """Everything a run checks before it builds anything: the scene, the level, the
+    overrides, the memory estimate and the reduced design. ValueError (naming the
+    file, key or option) if any is wrong. Returns (scene, level, overrides, design, estimate MB)."""
+    import geo
+    from geo import resources
+    from geo.scene import LEVELS
+    scene, ov = _apply_overrides(geo.load(scene_path), overrides)
+    level = level or scene.mesh.level
+    if level not in LEVELS:
+        raise ValueError(f"--level must be one of {', '.join(LEVELS)}; got {level!r}")
+    est = resources.check(scene, level, ranks=ranks, what="solve", limit_gb=memory_limit_gb)
+    try:
+        design = scene.design()
+    except ValueError as exc:
+        msg = str(exc)
+        raise ValueError(msg if msg.startswith(str(scene.source)) else f"{scene.source}: [case]: {msg}") from None
+    return scene, level, ov, design, est
+
+
+def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit_gb=None):
     """Run one scene; returns the run.json dictionary (on every rank).
 
     ``overrides`` (for validation sweeps): ``fields``, ``png`` (bool), ``thin_floor``
     (the mesh's thin-spot floor), ``nu`` (the layer's Poisson ratio), ``flow_factor``
-    (flow rate over the design's, with the outlet pressure p0* held)."""
+    (flow rate over the design's, with the outlet pressure p0* held), ``layer_ends``,
+    ``layer_sides``.
+
+    Checked on every rank before anything is built or written (a
+    :class:`geo.parallel.RunError` with exit code 2 on every rank): the scene,
+    level, overrides, memory estimate, the reduced design and the output
+    directory (see :class:`ehd_reduced._io.OutputDir`). The outputs are built in
+    a directory beside ``out_dir`` and swapped in whole when the run has
+    converged. A run that fails to converge (RunError with code 1 is not raised:
+    the returned dict has ``converged`` false) leaves a previous output in
+    ``out_dir`` as it was; if there was none, ``out_dir`` receives the failed
+    run's ``run.json`` (the record of why), and nothing else."""
     from mpi4py import MPI
 
     import geo
+    from ehd_reduced._io import OutputDir
+    from geo.parallel import agreed, on_root
     from .problem import CouplingError, FSIProblem
 
     comm = MPI.COMM_WORLD if comm is None else comm
@@ -143,19 +203,49 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
     log = (lambda *a: print(*a, flush=True)) if rank == 0 else (lambda *a: None)
     t_start = time.perf_counter()
     times = {}
-    scene = _apply_overrides(geo.load(scene_path), overrides)  # validated before any mesh is built
-    ov = dict(overrides or {})
-    level = level or scene.mesh.level
-    out = Path(out_dir)
-    if rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-        stale = out / "run.json"
-        if stale.exists():
-            stale.unlink()  # a new run: nothing may look complete until it is
-    comm.barrier()
     t0 = time.perf_counter()
-    design = scene.design()
+    scene, level, ov, design, est_mb = agreed(comm, prepare, scene_path, level, overrides, comm.size,
+                                               memory_limit_gb, code=2)
     times["reduced_design_s"] = time.perf_counter() - t0
+    box = {}
+
+    def _open():
+        box["out"] = OutputDir(out_dir, tool="ehd3d run").__enter__()
+        return str(box["out"].tmp), str(box["out"].target), _has_previous(box["out"].target)
+
+    tmp, target, had_previous = on_root(comm, _open, code=2)
+    tmp, target = Path(tmp), Path(target)
+    try:
+        info = _solve(scene, scene_path, level, ov, design, est_mb, tmp, comm, log, times, t_start)
+        converged = info["converged"]
+        if rank == 0:
+            _atomic_text(tmp / "run.json", json.dumps(info, indent=1, default=float) + "\n")
+        if converged or not had_previous:
+            on_root(comm, lambda: box["out"].commit())
+        if converged:
+            log(f"ehd3d: converged in {info['wall_time_s']:.1f} s; wrote {target}")
+        elif had_previous:
+            log(f"ehd3d: FAILED in {info['wall_time_s']:.1f} s; the previous result in {target} is left as it was")
+        else:
+            log(f"ehd3d: FAILED in {info['wall_time_s']:.1f} s; the failed run's record is {target / 'run.json'}")
+        return info
+    finally:
+        if rank == 0 and "out" in box:
+            box["out"].__exit__(None, None, None)
+
+
+def _has_previous(target: Path) -> bool:
+    return target.is_dir() and any(p.name != ".ehd-output" for p in target.iterdir())
+
+
+def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, times, t_start):
+    """Mesh, set up and solve; write the result files into ``out``; the run.json dict."""
+    from mpi4py import MPI
+
+    import geo
+    from geo.parallel import on_root
+    from .problem import CouplingError, FSIProblem
+    rank = comm.rank
     t0 = time.perf_counter()
     geom = geo.build(scene, level=level, comm=comm)
     times["mesh_s"] = time.perf_counter() - t0
@@ -170,7 +260,8 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
         if ov.get(key) is not None:
             setattr(phys, key, ov[key])
     log(f"ehd3d: {Path(scene_path).name} level {level}: {scene.dimension}D, ranks {comm.size}, "
-        f"p0 = {phys.p0:.6g} Pa, flux = {phys.flux:.6g} mm^{scene.dimension}/s")
+        f"p0 = {phys.p0:.6g} Pa, flux = {phys.flux:.6g} mm^{scene.dimension}/s, "
+        f"memory estimate {est_mb / 1024:.2g} GB")
     t0 = time.perf_counter()
     pb = FSIProblem(geom.mesh, geom.cell_tags, phys, fluid_id=geo.tags.FLUID, solid_id=geo.tags.SOLID,
                     log=log).setup()
@@ -191,7 +282,7 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
     try:
         result = pb.solve(d0, p_in0, tolerance=sv.tolerance, max_iterations=sv.max_iterations, coupling=sv.coupling)
         history = result.history
-    except (CouplingError, RuntimeError) as exc:
+    except (CouplingError, RuntimeError) as exc:  # both raised on every rank (global norms)
         error = str(exc)
         history = getattr(exc, "history", [])
         log(f"ehd3d: FAILED: {error}")
@@ -208,7 +299,7 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
                 coupling=dict(method=sv.coupling, tolerance=sv.tolerance, iterations=len(history),
                               history=history),
                 fluid_stats=pb.fluid.stats, overrides=ov, material=dict(E=phys.E, nu=phys.nu),
-                converged=error is None, error=error)
+                memory_estimate_mb=est_mb, converged=error is None, error=error)
     if result is not None:
         info["p_in_Pa"] = result.p_in
         info["pressure_drop_Pa"] = result.p_in - phys.p0
@@ -220,9 +311,6 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None):
     info["peak_rss_mb"] = dict(max_rank=comm.allreduce(rss, op=MPI.MAX), sum=comm.allreduce(rss, op=MPI.SUM))
     info["times_s"] = times
     info["wall_time_s"] = time.perf_counter() - t_start
-    if rank == 0:
-        _atomic_text(out / "run.json", json.dumps(info, indent=1, default=float) + "\n")
-        log(f"ehd3d: {'converged' if error is None else 'FAILED'} in {info['wall_time_s']:.1f} s; wrote {out}")
     return info
 
 
@@ -266,10 +354,8 @@ def _write_fields(pb, out: Path, comm):
     from dolfinx import fem
     from dolfinx.io import VTXWriter
     fields = out / "fields"
-    tmp = out / ".fields.tmp"
     if comm.rank == 0:
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
+        fields.mkdir()
     comm.barrier()
     gdim = pb.gdim
     fl = pb.fluid
@@ -279,7 +365,7 @@ def _write_fields(pb, out: Path, comm):
     p = fem.Function(Q1, name="pressure_Pa")
     u.interpolate(fl.w.sub(0))
     p.interpolate(fl.w.sub(1))
-    with VTXWriter(comm, str(tmp / "fluid.bp"), [u, p], engine="BP4") as w:
+    with VTXWriter(comm, str(fields / "fluid.bp"), [u, p], engine="BP4") as w:
         w.write(0.0)
     S1 = pb.S1
     d = fem.Function(S1, name="displacement_mm")
@@ -290,13 +376,9 @@ def _write_fields(pb, out: Path, comm):
     dv = fem.Function(fem.functionspace(pb.smesh, ("Lagrange", 1, (gdim,))))
     dv.interpolate(d)
     X[:, :gdim] += _nodal(pb.smesh, dv)
-    with VTXWriter(comm, str(tmp / "solid.bp"), [d], engine="BP4") as w:
+    with VTXWriter(comm, str(fields / "solid.bp"), [d], engine="BP4") as w:
         w.write(0.0)
     X[:] = X0
-    comm.barrier()
-    if comm.rank == 0:
-        shutil.rmtree(fields, ignore_errors=True)
-        os.replace(tmp, fields)
     comm.barrier()
 
 

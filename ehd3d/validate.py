@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -267,39 +268,117 @@ def plots(results, out: Path):
     _atomic(out / "work_precision.png", fig=fig)
 
 
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1; got {text!r}") from None
+    if not 1 <= v <= 256:
+        raise argparse.ArgumentTypeError(f"must lie in [1, 256]; got {v}")
+    return v
+
+
+def _check(args):
+    """Every argument checked before anything runs; ValueError says which and why."""
+    from ehd_reduced._io import check_output_dir
+    from geo.scene import LEVELS
+    scenes = []
+    for name in args.scenes:
+        path = ROOT / "scenes" / f"{name}.toml"
+        if not path.is_file():
+            known = sorted(p.stem for p in (ROOT / "scenes").glob("*.toml"))
+            raise ValueError(f"--scenes: no scene {name!r} (no {path}); known: {', '.join(known)}")
+        scenes.append(path)
+    if len(set(args.levels)) != len(args.levels):
+        raise ValueError(f"--levels: each level at most once; got {' '.join(args.levels)}")
+    order = [LEVELS.index(lv) for lv in args.levels]
+    if order != sorted(order):
+        raise ValueError(f"--levels must go from coarse to fine ({', '.join(LEVELS)}); got {' '.join(args.levels)}")
+    out = check_output_dir(args.out, "--out")
+    return scenes, out
+
+
 def main(argv=None) -> int:
+    from geo.scene import LEVELS
     ap = argparse.ArgumentParser(prog="python3 -m ehd3d validate", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", nargs="+", default=list(APPENDIX), help="scene names in scenes/ (without .toml)")
-    ap.add_argument("--levels", nargs="+", default=["coarse", "medium", "fine"])
-    ap.add_argument("--ranks", type=int, default=1)
-    ap.add_argument("--out", default=str(ROOT / "validation"))
-    ap.add_argument("--reuse", action="store_true", help="keep converged runs already in OUT/runs")
+    ap.add_argument("--levels", nargs="+", default=["coarse", "medium", "fine"], choices=LEVELS,
+                    help="mesh levels, coarse to fine (three or more give the observed order and GCI)")
+    ap.add_argument("--ranks", type=_positive_int, default=1, help="MPI ranks per run, in [1, 256]")
+    ap.add_argument("--out", default=str(ROOT / "results" / "validation"),
+                    help="output directory (default results/validation; `make validate` writes validation/)")
+    ap.add_argument("--reuse", action="store_true",
+                    help="keep converged runs of an earlier validation in OUT/runs (or OUT.failed/runs)")
     ap.add_argument("--no-stability", action="store_true")
     args = ap.parse_args(argv)
-    out = Path(args.out)
+    try:
+        scenes, target = _check(args)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    from ehd_reduced._io import OutputDir, OutputError
+    try:
+        with OutputDir(target, tool="ehd3d validate") as od:
+            failures = _validate(args, scenes, od.tmp, target)
+            if not failures:
+                od.commit()
+                print(f"validate: wrote {target / 'report.md'}")
+                return 0
+            failed = target.with_name(target.name + ".failed")
+            with OutputDir(failed, tool="ehd3d validate (failed)") as fd:
+                shutil.copytree(od.tmp, fd.tmp, dirs_exist_ok=True)
+                fd.commit()
+            print(f"validate: error: {len(failures)} run(s) failed ({', '.join(failures)}); {target} is left as "
+                  f"it was; this validation is in {failed} (rerun with --reuse to keep its converged runs)",
+                  file=sys.stderr)
+            return 1
+    except OutputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _reuse_from(target: Path, rel: Path, dest: Path):
+    """Copy a converged earlier run (target/rel or target.failed/rel) to dest; True if one was found."""
+    for base in (target, target.with_name(target.name + ".failed")):
+        src = base / rel
+        try:
+            info = json.loads((src / "run.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if info.get("converged"):
+            shutil.copytree(src, dest, dirs_exist_ok=False)
+            return True
+    return False
+
+
+def _validate(args, scenes, out: Path, target: Path):
+    """All runs into ``out`` (the build directory), then the analysis, report and plots.
+    Returns the names of the appendix runs that failed."""
     t0 = time.perf_counter()
+
+    def run(scene, level, rel, extra=()):
+        d = out / "runs" / rel
+        if args.reuse and _reuse_from(target, Path("runs") / rel, d):
+            return _run(scene, level, d, args.ranks, extra, reuse=True)
+        return _run(scene, level, d, args.ranks, extra)
+
     results = []
-    for name in args.scenes:
-        scene = ROOT / "scenes" / f"{name}.toml"
-        if not scene.exists():
-            print(f"error: no scene {scene}", file=sys.stderr)
-            return 2
-        runs = {lv: (out / "runs" / f"{name}-{lv}", None) for lv in args.levels}
-        for lv in args.levels:
-            runs[lv] = (runs[lv][0], _run(scene, lv, runs[lv][0], args.ranks, reuse=args.reuse))
+    for scene in scenes:
+        name = scene.stem
+        runs = {lv: (out / "runs" / f"{name}-{lv}", run(scene, lv, f"{name}-{lv}")) for lv in args.levels}
         results.append(analyse(name, runs, args.levels))
     stability, sensitivity = [], []
     if not args.no_stability:
         base = ROOT / "scenes" / "fig3b-table1-wL.toml"
         for label, extra in STABILITY:
-            d = out / "runs" / ("stability-" + label.replace(" ", "-").replace("=", "").replace("%", "pc").replace(".", "p"))
-            stability.append((label, _run(base, "medium", d, args.ranks, extra, reuse=args.reuse)))
+            rel = "stability-" + label.replace(" ", "-").replace("=", "").replace("%", "pc").replace(".", "p")
+            stability.append((label, run(base, "medium", rel, extra)))
+        names = [s.stem for s in scenes]
         for scene, level, label, extra in SENSITIVITY:
-            if scene not in args.scenes:
+            if scene not in names:
                 continue
-            d = out / "runs" / ("sensitivity-" + scene + "-" + label.split(" (")[0].replace(" ", "-"))
-            sensitivity.append((scene, level, label, _run(ROOT / "scenes" / f"{scene}.toml", level, d, args.ranks, extra,
-                                                          reuse=args.reuse)))
+            rel = "sensitivity-" + scene + "-" + label.split(" (")[0].replace(" ", "-")
+            sensitivity.append((scene, level, label, run(ROOT / "scenes" / f"{scene}.toml", level, rel, extra)))
     total = time.perf_counter() - t0
     plots(results, out)
     text = report(results, stability, sensitivity, args.levels, args.ranks, total, out)
@@ -307,5 +386,5 @@ def main(argv=None) -> int:
                                                   sensitivity=[(s, lv, n, i) for s, lv, n, i in sensitivity],
                                                   total_s=total), indent=1, default=float))
     print(text)
-    print(f"validate: wrote {out / 'report.md'} in {total / 60:.1f} min")
-    return 0 if all("error" not in r for r in results) else 1
+    print(f"validate: {total / 60:.1f} min")
+    return [f"{r['scene']}-{lv}" for r in results for lv, v in r["levels"].items() if not v["converged"]]

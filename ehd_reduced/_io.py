@@ -1,12 +1,48 @@
-"""Atomic output: every file is written under a temporary name in its own
-directory and renamed into place, so an interrupted run never leaves a file
-that looks complete. Used by ehd_reduced, and by ehd3d for its outputs."""
+"""Atomic output, for ehd_reduced and for geo and ehd3d.
+
+Files: :func:`atomic_path` writes under a temporary name in the target's own
+directory and renames into place, so an interrupted run never leaves a file
+that looks complete.
+
+Directories: :class:`OutputDir` builds a whole output directory beside its
+target and swaps it in only when it is complete, so the target is always
+either the previous complete output or the new one:
+
+* :func:`check_output_dir` runs before anything is computed: it refuses, with
+  an :class:`OutputError` naming the path, a target that exists but is not a
+  directory, a non-empty directory that this project did not make (it has no
+  ``.ehd-output`` marker: ``--out .`` or ``--out scenes`` must never delete the
+  user's files), a parent that cannot be made or written, and a name longer
+  than the file system allows.
+* :class:`OutputDir` takes an exclusive lock on the target (``flock`` on a
+  lock file beside it) for the whole run, so a second run into the same
+  directory is refused at once instead of mixing its files with the first's;
+  builds into a hidden sibling directory with the marker; and on
+  :meth:`OutputDir.commit` exchanges it with the target in one
+  ``renameat2(RENAME_EXCHANGE)`` (two renames where that call is missing),
+  then deletes the previous output, which it has just checked is one of ours.
+  :meth:`OutputDir.abort` (a failed run) deletes only the sibling it made.
+"""
 from __future__ import annotations
 
+import ctypes
+import errno
+import fcntl
+import hashlib
+import json
 import os
+import shutil
 import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
+
+#: Name of the file that marks a directory as an output of this project.
+MARKER = ".ehd-output"
+
+
+class OutputError(ValueError):
+    """An output path that cannot be used; the message names the path and why."""
 
 
 @contextmanager
@@ -15,7 +51,7 @@ def atomic_path(path):
     (mode 0644), on error it is removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix or ".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".ehd-tmp-", suffix=path.suffix or ".tmp")
     os.close(fd)
     try:
         yield tmp
@@ -37,3 +73,195 @@ def save_figure(fig, path, dpi: int = 120) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
     return Path(path)
+
+
+# ------------------------------------------------------------ output directories
+def is_output_dir(path) -> bool:
+    """True if ``path`` is a directory that this project made (it holds the marker)."""
+    return (Path(path) / MARKER).is_file()
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def check_output_dir(path, what: str = "--out") -> Path:
+    """The absolute target directory, or an OutputError saying why it cannot be used.
+
+    Nothing is created or changed. ``what`` names the option in messages."""
+    raw = str(path)
+    if not raw.strip():
+        raise OutputError(f"{what}: empty path")
+    p = Path(os.path.abspath(os.path.expanduser(raw)))
+    if p == Path(p.anchor):
+        raise OutputError(f"{what} {raw}: the root directory cannot be an output directory")
+    try:
+        limit = os.pathconf(_existing_parent(p), "PC_NAME_MAX")
+    except OSError:
+        limit = 255
+    for part in p.parts[1:]:
+        if len(os.fsencode(part)) > limit:
+            raise OutputError(f"{what} {raw}: the name {part[:40]!r}... has {len(os.fsencode(part))} bytes; "
+                              f"this file system allows at most {limit}")
+    if p.exists() or p.is_symlink():
+        if not p.is_dir():
+            raise OutputError(f"{what} {raw}: exists and is not a directory")
+        try:
+            entries = [e for e in os.listdir(p)]
+        except OSError as exc:
+            raise OutputError(f"{what} {raw}: cannot read the directory: {_why(exc)}") from None
+        if entries and MARKER not in entries:
+            raise OutputError(f"{what} {raw}: the directory exists, is not empty and was not made by this "
+                              f"project (no {MARKER} in it); its files would be replaced: choose a new or "
+                              f"empty directory")
+    parent = _existing_parent(p.parent)
+    if not parent.is_dir():
+        raise OutputError(f"{what} {raw}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{what} {raw}: no permission to write in {parent}")
+    return p
+
+
+def _existing_parent(p: Path) -> Path:
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2); False if the call is unavailable."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+class OutputDir:
+    """One run's output directory, built beside ``target`` and swapped in whole.
+
+    ``with OutputDir(target, tool="ehd3d run") as out:`` yields the object;
+    write into ``out.tmp``; call ``out.commit()`` to swap it in. Leaving the
+    block without a commit (an exception, or a failed run that chose not to
+    commit) deletes the temporary directory and leaves the target as it was.
+    """
+
+    def __init__(self, target, tool: str, what: str = "--out"):
+        self.target = check_output_dir(target, what)
+        self.tool, self.what = tool, what
+        self.tmp: Path | None = None
+        self._lock_fd = None
+        self._lock_path = self.target.parent / f".ehd-lock-{hashlib.sha1(os.fsencode(self.target.name)).hexdigest()[:16]}"
+        self.committed = False
+
+    # -- lock
+    def _lock(self):
+        parent = self.target.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"{self.what} {self.target}: cannot make {parent}: {_why(exc)}") from None
+        while True:
+            try:
+                fd = os.open(self._lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise OutputError(f"{self.what} {self.target}: cannot make a lock file in {parent}: "
+                                  f"{_why(exc)}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                raise OutputError(f"{self.what} {self.target}: another run is writing this directory now "
+                                  f"(it holds {self._lock_path}); wait for it or choose another directory") from None
+            # the holder before us may have unlinked the file after we opened it
+            try:
+                same = os.stat(self._lock_path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                self._lock_fd = fd
+                return
+            os.close(fd)
+
+    def _unlock(self):
+        if self._lock_fd is not None:
+            try:
+                os.unlink(self._lock_path)
+            except OSError:
+                pass
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    # -- life cycle
+    def __enter__(self) -> "OutputDir":
+        self._lock()
+        try:
+            check_output_dir(self.target, self.what)  # again, under the lock
+            self._remove_stale()
+            self.tmp = Path(tempfile.mkdtemp(prefix=".ehd-new-", dir=self.target.parent))
+            self.tmp.chmod(0o755)
+            stamp = dict(tool=self.tool, target=str(self.target), pid=os.getpid(),
+                         started=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+            (self.tmp / MARKER).write_text(json.dumps(stamp) + "\n", encoding="utf-8")
+        except OSError as exc:
+            self._unlock()
+            raise OutputError(f"{self.what} {self.target}: cannot make a directory beside it: {_why(exc)}") from None
+        except BaseException:
+            self._unlock()
+            raise
+        return self
+
+    def _remove_stale(self):
+        """Delete the build directories that an earlier, killed run into the same target
+        left beside it (they hold the marker naming this target). We hold the target's
+        lock, so no other run is building into it now."""
+        for p in self.target.parent.glob(".ehd-new-*"):
+            try:
+                stamp = json.loads((p / MARKER).read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue
+            if stamp.get("target") != str(self.target):
+                continue
+            shutil.rmtree(p, ignore_errors=True)
+
+    def commit(self) -> Path:
+        """Swap the complete new directory in; the previous output (ours) is deleted."""
+        if self.committed:
+            return self.target
+        t, new = self.target, self.tmp
+        if t.exists() or t.is_symlink():
+            check_output_dir(t, self.what)  # still ours or empty: nobody put files there meanwhile
+            if _exchange(new, t):
+                shutil.rmtree(new, ignore_errors=True)  # now the previous output
+            else:
+                old = Path(tempfile.mkdtemp(prefix=".ehd-old-", dir=t.parent))
+                os.rename(t, old / "previous")
+                os.rename(new, t)
+                shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(new, t)
+        self.tmp = None
+        self.committed = True
+        return t
+
+    def abort(self):
+        """Delete the temporary directory (only it); the target stays as it was."""
+        if self.tmp is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            self.tmp = None
+
+    def __exit__(self, exc_type, exc, tb):
+        try:
+            if not self.committed:
+                self.abort()
+        finally:
+            self._unlock()
+        return False

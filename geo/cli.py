@@ -11,9 +11,13 @@ Writes into DIR:
   timing, the resolved scene, versions and git commit.
 
 Everything is written into a temporary directory beside DIR, which then
-replaces DIR in one rename, so DIR is either the old or the complete new
-output. Exit codes: 0 success; 1 a bad scene or input (``error: ...`` on
-stderr, naming the file, key or value); 2 bad command-line arguments.
+replaces DIR in one rename (``ehd_reduced._io.OutputDir``), so DIR is either
+the old or the complete new output; a DIR that this project did not make
+(``--out .``) is refused, never replaced, as is a DIR that another run is
+writing. Exit codes: 0 success; 1 a bad scene, input or output directory
+(``error: ...`` on stderr, naming the file, key or value), found before
+anything is built; 2 bad command-line arguments. An error on one MPI rank
+ends every rank.
 Runs under MPI too (``mpirun -n 2 python3 -m geo mesh ...``): gmsh meshes on
 rank 0, every rank takes part in the XDMF output, rank 0 writes the rest.
 """
@@ -23,10 +27,8 @@ import argparse
 import json
 import logging
 import math
-import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -84,40 +86,41 @@ def write_outputs(geom, out: Path, comm, msh_file: Path | None, png: bool = True
 def cmd_mesh(args) -> int:
     from mpi4py import MPI
 
-    from . import build, load
+    from ehd_reduced._io import OutputDir
+
+    from . import build, load, resources
+    from .parallel import RunError, agreed, on_root
 
     comm = MPI.COMM_WORLD
-    scene = load(args.scene)
-    out = Path(args.out).resolve()
-    tmp = None
-    if comm.rank == 0:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-        Path(tmp).chmod(0o755)
-    tmp = Path(comm.bcast(tmp, root=0))
-    ok = False
+
+    def prepare():
+        scene = load(args.scene)
+        resources.check(scene, args.level, ranks=comm.size, what="mesh", limit_gb=args.memory_limit)
+        return scene
+
+    scene = agreed(comm, prepare, code=1)
+    box = {}
+
+    def _open():
+        box["out"] = OutputDir(args.out, tool="geo mesh").__enter__()
+        return str(box["out"].tmp), str(box["out"].target)
+
+    tmp, out = on_root(comm, _open, code=1)
+    tmp, out = Path(tmp), Path(out)
     try:
         t0 = time.perf_counter()
         geom = build(scene, level=args.level, comm=comm, msh_path=tmp / "mesh.msh")
         write_outputs(geom, tmp, comm, tmp / "mesh.msh", png=not args.no_png)
         comm.barrier()
+        on_root(comm, lambda: box["out"].commit())
         if comm.rank == 0:
-            old = None
-            if out.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-                out.rename(old / "previous")
-            tmp.rename(out)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
             i = geom.info
             print(f"{out}: {i['cells']['fluid']} fluid + {i['cells']['solid']} solid {i['cell_type']} cells, "
                   f"min scaled Jacobian {i['min_scaled_jacobian']['overall']:.3f}, thin spots clamped "
                   f"{i['clamped']['count']}, {time.perf_counter() - t0:.2f} s")
-        ok = True
     finally:
-        comm.barrier()
-        if comm.rank == 0 and not ok:
-            shutil.rmtree(tmp, ignore_errors=True)
+        if comm.rank == 0 and "out" in box:
+            box["out"].__exit__(None, None, None)
     return 0
 
 
@@ -127,19 +130,21 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("mesh", help="mesh a scene into DIR (mesh.msh, mesh.xdmf, mesh.png, mesh.json)")
     m.add_argument("scene", help="scene file (TOML)")
     m.add_argument("--level", choices=LEVELS, default=None, help="mesh level (default: the scene's [mesh] level)")
-    m.add_argument("--out", required=True, help="output directory (replaced as a whole)")
+    m.add_argument("--out", required=True,
+                   help="output directory: new, empty, or an earlier output of this project (replaced as a whole)")
     m.add_argument("--no-png", action="store_true", help="skip the pyvista picture")
+    m.add_argument("--memory-limit", type=float, metavar="GB",
+                   help="refuse a level whose memory estimate exceeds GB (default: 90 %% of this machine's "
+                        "memory, or EHD_MEMORY_LIMIT_GB)")
     return p
 
 
 def main(argv=None) -> int:
+    from .parallel import main as guarded
+
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="geo: %(levelname)s: %(message)s")
-    try:
-        return cmd_mesh(args)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    return guarded(lambda: cmd_mesh(args), prog="geo mesh")
 
 
 if __name__ == "__main__":  # pragma: no cover

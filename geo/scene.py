@@ -41,7 +41,6 @@ scene, so a scene holds only what its case needs)::
     tolerance = 1e-8           # [1e-8] relative interface residual, in (0, 1)
     max_iterations = 30        # [30] >= 1
     inertia = true             # [true] Navier-Stokes (true) or Stokes (false)
-    continuation_steps = 1     # [1] >= 1 load steps in Q
 
     [output]                   # read by ehd3d
     fields = true              # [true] write velocity, pressure, displacement
@@ -155,7 +154,6 @@ class SolverSpec:
     tolerance: float = 1e-8
     max_iterations: int = 30
     inertia: bool = True
-    continuation_steps: int = 1
 
 
 @dataclass(frozen=True)
@@ -393,6 +391,10 @@ def load(path) -> Scene:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ValueError(f"{path}: cannot read scene file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[:exc.start].count(b"\n") + 1
+        raise ValueError(f"{path}: not a UTF-8 text file (byte {exc.start}, line {line}): a scene file is "
+                         f"TOML, which is UTF-8") from None
     return loads(text, source=str(path))
 
 
@@ -476,8 +478,7 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
     solver = SolverSpec(coupling=r.take("coupling", str, "iqn-ils", allowed=COUPLINGS),
                         tolerance=r.take("tolerance", float, 1e-8, lo=0.0, lo_open=True, hi=1.0, hi_open=True),
                         max_iterations=r.take("max_iterations", int, 30, lo=1),
-                        inertia=r.take("inertia", bool, True),
-                        continuation_steps=r.take("continuation_steps", int, 1, lo=1))
+                        inertia=r.take("inertia", bool, True))
     r.done()
 
     r = sect["output"]

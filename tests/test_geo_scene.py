@@ -104,7 +104,7 @@ def test_unknown_key_names_the_key_and_the_file(tmp_path, text, needle):
     (MINIMAL_2D + "[solver]\ncoupling = 'newton'\n", "coupling"),
     (MINIMAL_2D + "[solver]\nmax_iterations = 0\n", "max_iterations"),
     (MINIMAL_2D + "[solver]\ninertia = 1\n", "inertia"),
-    (MINIMAL_2D + "[solver]\ncontinuation_steps = true\n", "continuation_steps"),
+    (MINIMAL_2D + "[solver]\ncontinuation_steps = 1\n", "unknown key 'continuation_steps'"),
     (MINIMAL_2D.replace("[geometry]\ndimension = 2\n", ""), "geometry"),
 ])
 def test_bad_value_is_a_value_error_naming_the_key(text, needle):

@@ -1,0 +1,147 @@
+"""Output directories (ehd_reduced._io.OutputDir): built beside the target, swapped
+in whole, never replacing what this project did not make, one run at a time."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ehd_reduced import _io
+from ehd_reduced._io import MARKER, OutputDir, OutputError, check_output_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _write(target, files, commit=True):
+    with OutputDir(target, tool="test") as od:
+        for name, text in files.items():
+            (od.tmp / name).write_text(text)
+        if commit:
+            od.commit()
+
+
+def _listing(d):
+    return sorted(p.name for p in Path(d).iterdir())
+
+
+def test_new_directory_holds_the_files_and_the_marker_and_nothing_is_left_beside_it(tmp_path):
+    _write(tmp_path / "out", {"a.csv": "1"})
+    assert _listing(tmp_path / "out") == [MARKER, "a.csv"]
+    assert _listing(tmp_path) == ["out"]
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two-renames"])
+def test_a_rerun_replaces_the_previous_output_as_a_whole(tmp_path, monkeypatch, exchange):
+    if not exchange:
+        monkeypatch.setattr(_io, "_exchange", lambda a, b: False)
+    _write(tmp_path / "out", {"old.png": "x", "run.json": "old"})
+    _write(tmp_path / "out", {"run.json": "new"})
+    assert _listing(tmp_path / "out") == [MARKER, "run.json"]  # the old picture is gone with the old run
+    assert (tmp_path / "out" / "run.json").read_text() == "new"
+    assert _listing(tmp_path) == ["out"]
+
+
+def test_a_run_that_fails_or_does_not_commit_leaves_the_previous_output_as_it_was(tmp_path):
+    _write(tmp_path / "out", {"run.json": "good"})
+    with pytest.raises(RuntimeError):
+        with OutputDir(tmp_path / "out", tool="test") as od:
+            (od.tmp / "run.json").write_text("half")
+            raise RuntimeError("solver failed")
+    _write(tmp_path / "out", {"run.json": "failed"}, commit=False)
+    assert (tmp_path / "out" / "run.json").read_text() == "good"
+    assert _listing(tmp_path) == ["out"]
+
+
+@pytest.mark.parametrize("where", [".", "user"])
+def test_a_directory_the_project_did_not_make_is_refused_and_untouched(tmp_path, monkeypatch, where):
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "notes.txt").write_text("mine")
+    monkeypatch.chdir(user if where == "." else tmp_path)
+    with pytest.raises(OutputError, match=r"not empty and was not made by this project"):
+        OutputDir(where, tool="test")
+    assert _listing(user) == ["notes.txt"] and (user / "notes.txt").read_text() == "mine"
+    assert _listing(tmp_path) == ["user"]
+
+
+def test_an_empty_directory_is_accepted(tmp_path):
+    (tmp_path / "out").mkdir()
+    _write(tmp_path / "out", {"a": "1"})
+    assert _listing(tmp_path / "out") == [MARKER, "a"]
+
+
+@pytest.mark.parametrize("case, needle", [
+    ("file", "exists and is not a directory"),
+    ("under-file", "is not a directory"),
+    ("too-long", "this file system allows at most"),
+    ("root", "root directory"),
+    ("empty", "empty path"),
+])
+def test_unusable_paths_are_refused_before_anything_is_made(tmp_path, case, needle):
+    (tmp_path / "f").write_text("x")
+    path = {"file": tmp_path / "f", "under-file": tmp_path / "f" / "sub" / "out",
+            "too-long": tmp_path / ("y" * 300), "root": "/", "empty": ""}[case]
+    with pytest.raises(OutputError, match=needle):
+        OutputDir(path, tool="test").__enter__()
+    assert _listing(tmp_path) == ["f"]
+
+
+def test_a_long_legal_name_works(tmp_path):
+    name = "n" * 250  # temporary and lock names are short, whatever the target's name
+    _write(tmp_path / name, {"a": "1"})
+    assert _listing(tmp_path) == [name]
+
+
+def test_the_check_resolves_relative_paths(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert check_output_dir("a/b") == tmp_path / "a" / "b"
+
+
+_HOLD = """
+import sys, time
+from ehd_reduced._io import OutputDir
+od = OutputDir(sys.argv[1], tool="holder").__enter__()
+(od.tmp / "partial").write_text("x")
+print("holding", flush=True)
+time.sleep(60)
+"""
+
+
+def _holder(target):
+    p = subprocess.Popen([sys.executable, "-c", _HOLD, str(target)], stdout=subprocess.PIPE, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert p.stdout.readline().strip() == "holding"
+    return p
+
+
+def test_a_second_run_into_the_same_directory_is_refused_while_the_first_runs(tmp_path):
+    p = _holder(tmp_path / "out")
+    try:
+        with pytest.raises(OutputError, match="another run is writing this directory"):
+            OutputDir(tmp_path / "out", tool="test").__enter__()
+    finally:
+        p.kill()
+        p.wait()
+
+
+def test_after_a_killed_run_the_next_one_works_and_removes_the_killed_runs_build(tmp_path):
+    (tmp_path / ".ehd-new-users-own").mkdir()  # not ours (no marker): kept
+    p = _holder(tmp_path / "out")
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert any(n.startswith(".ehd-new-") and n != ".ehd-new-users-own" for n in _listing(tmp_path))
+    _write(tmp_path / "out", {"a": "1"})
+    assert _listing(tmp_path) == [".ehd-new-users-own", "out"]
+
+
+def test_files_are_written_atomically(tmp_path):
+    _io.write_text(tmp_path / "r.json", "{}")
+    with pytest.raises(RuntimeError):
+        with _io.atomic_path(tmp_path / "r.json") as tmp:
+            Path(tmp).write_text("half")
+            raise RuntimeError
+    assert (tmp_path / "r.json").read_text() == "{}"
+    assert _listing(tmp_path) == ["r.json"]
