@@ -6,6 +6,8 @@
 #             ranks into results/fig3b-table1-wL
 # make validate  the twelve appendix scenes at three levels against the reduced model:
 #             validation/report.md (about half an hour on 2 cores)
+# make image  build docker/Dockerfile (docker, else podman) and run make test
+#             inside it in a RUN step (docker/build-image; not part of make test)
 # make clean  remove what builds and tests leave in the checkout
 #             (make clean-env also deletes the cached root filesystems)
 
@@ -21,7 +23,7 @@ no_tests = { status=$$?; if [ $$status -eq 5 ]; then \
 	echo "make: error: pytest selected no tests (exit 5) in 'make $@'" >&2; status=1; fi; \
 	exit $$status; }
 
-.PHONY: env test test-host test-env test-mpi demo validate clean clean-env
+.PHONY: env test test-host test-env test-mpi demo validate image clean clean-env
 
 env:
 	docker/provision
@@ -57,6 +59,9 @@ demo: env
 
 validate: env
 	$(RUN) python3 -m ehd3d validate --out validation
+
+image:
+	docker/build-image
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .hypothesis results out

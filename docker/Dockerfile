@@ -4,11 +4,15 @@
 # Same recipe as the root filesystem that docker/provision makes with
 # debootstrap on hosts without Docker: Debian 13 plus exactly the packages of
 # docker/packages.txt, installed by the same script, docker/install-packages,
-# which also checks that BLAS/LAPACK resolve to OpenBLAS. This image is not
-# built on the project's own machines (they have no Docker engine); the
-# root filesystem is, and the tests run there. The apt sources are the base
-# image's own.
-FROM debian:trixie-slim
+# which also checks that BLAS/LAPACK resolve to OpenBLAS. The apt sources
+# are the base image's own.
+#
+# `make image` (docker/build-image) builds the stage `test`, which runs the
+# test suite in a RUN step, then the final image. BASE is the Debian 13
+# base: Docker Hub's by default; docker/build-image gives podman a local
+# debootstrap minbase instead.
+ARG BASE=debian:trixie-slim
+FROM ${BASE} AS env
 
 COPY docker/packages.txt docker/install-packages /tmp/ehd-provision/
 RUN /tmp/ehd-provision/install-packages /tmp/ehd-provision/packages.txt \
@@ -28,3 +32,10 @@ ENTRYPOINT ["/opt/ehd-shape/docker/in-env"]
 # The default job is the validation (docker/run inside the image runs commands
 # natively); `docker run IMAGE make test` runs the tests instead.
 CMD ["python3", "-m", "ehd3d", "validate", "--out", "validation"]
+
+# The test suite inside the image, as `make test` runs it (the host-venv
+# step needs PyPI). Not part of the final image.
+FROM env AS test
+RUN make test
+
+FROM env
