@@ -32,15 +32,38 @@ def _small(dimension=3, symmetry=True, nx=8, extra=""):
     return geo.loads(f'[case]\nname = "fig3b"\nsystem = "table1"\n[geometry]\n{geom}{extra}{counts}', "small.toml")
 
 
+def _polygon_area(x, d, H):
+    """Area of the layer polygon (interface y = H from -L to L, back along the platform
+    y = H + d) by the shoelace formula: an independent formula for the polyline's area."""
+    px = np.concatenate([x, x[::-1]])
+    py = np.concatenate([np.full_like(x, H), H + d[::-1]])
+    return 0.5 * abs(np.dot(px, np.roll(py, -1)) - np.dot(py, np.roll(px, -1)))
+
+
+def _platform_from_mesh(g):
+    """(x, top y) of every node column of the dolfinx mesh, all ranks' nodes gathered."""
+    X = np.concatenate(g.mesh.comm.allgather(g.mesh.geometry.x[:, :2]))
+    keys, col = np.unique(np.round(X[:, 0], 9), return_inverse=True)
+    top = np.full(keys.size, -np.inf)
+    np.maximum.at(top, col, X[:, 1])
+    xs = np.zeros(keys.size)
+    np.add.at(xs, col, X[:, 0])
+    return xs / np.bincount(col), top
+
+
 def _check_measures(g, scene, layer_rtol=4e-3):
-    """Every expected tag present with its exact measure; exact values recomputed here from the scene."""
+    """Every expected tag present with its measure equal to a value computed here independently
+    of geo's own formulas: closed forms for the fluid slab, the shoelace area of the layer
+    polygon, adaptive quadrature of the design's Delta(x) for the continuous layer."""
+    from scipy.integrate import quad
+
     info = g.info
     mm = 1.0 / g.length_scale
     L, H = scene.L * mm, scene.H * mm
     span = 1.0 if scene.W is None else scene.W * mm * (1 if scene.symmetry else 2)
     x, d = g.x_nodes, g.delta_nodes
-    solid = np.trapezoid(d, x) if hasattr(np, "trapezoid") else np.trapz(d, x)
-    exact_vol = {"fluid": 2 * L * H * span, "solid": solid * span}
+    floor = scene.mesh.thin_floor * scene.Delta_max * mm
+    exact_vol = {"fluid": 2 * L * H * span, "solid": _polygon_area(x, d, H) * span}
     for region, value in exact_vol.items():
         assert info["volume"][region] == pytest.approx(value, rel=RTOL), region
         assert info["expected_volume"][region] == pytest.approx(value, rel=1e-12), region
@@ -55,12 +78,21 @@ def _check_measures(g, scene, layer_rtol=4e-3):
         assert info["area"][name] == pytest.approx(info["expected_area"][name], rel=RTOL), name
     assert info["expected_area"]["inlet"] == pytest.approx(H * span, rel=1e-12)
     assert info["expected_area"]["bottom"] == pytest.approx(2 * L * span, rel=1e-12)
-    # the discretised layer is the design's: node thicknesses equal Delta(x) of ehd_reduced
-    raw = scene.delta(x * g.length_scale) * mm
-    np.testing.assert_allclose(d, np.maximum(raw, scene.mesh.thin_floor * scene.Delta_max * mm), rtol=1e-12)
-    # the polyline's volume against the continuous Delta: second order in nx, 2.7e-3 at the
-    # 3D scenes' coarse nx = 20, 1.5e-4 at the 2D scenes' nx = 40
-    assert info["solid_volume_continuous"] == pytest.approx(exact_vol["solid"], rel=layer_rtol)
+    # the mesh's platform (top node of every column, read from the distributed dolfinx mesh)
+    # lies at H + max(Delta(x), floor) of the design, at every node
+    xs, top = _platform_from_mesh(g)
+    assert xs.size == x.size
+    np.testing.assert_allclose(top - H, np.maximum(scene.delta(xs * g.length_scale) * mm, floor), rtol=1e-12)
+
+    def delta_c(t):
+        return max(float(scene.delta(t * g.length_scale)) * mm, floor)
+
+    continuous = quad(delta_c, -L, L, limit=400, epsabs=0, epsrel=1e-11)[0] * span
+    assert info["solid_volume_continuous"] == pytest.approx(continuous, rel=1e-7)
+    # the polyline's volume against the continuous Delta: second order in nx (the order itself
+    # is measured on a closed-form profile below), 2.7e-3 at the 3D scenes' coarse nx = 20,
+    # 1.5e-4 at the 2D scenes' nx = 40
+    assert exact_vol["solid"] == pytest.approx(continuous, rel=layer_rtol)
     assert info["platform"]["max_node_deviation"] < 1e-12 * L
     assert info["min_scaled_jacobian"]["overall"] > 0
 
@@ -92,6 +124,36 @@ def test_build_distributes_and_measures_on_all_ranks(dimension, symmetry):
     assert MPI.COMM_WORLD.allreduce(local) == g.info["cells"]["total"]
     if MPI.COMM_WORLD.size > 1:
         assert 0 < local < g.info["cells"]["total"]
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_layer_volume_converges_at_second_order_to_a_closed_form(dimension):
+    """Delta(x) = a + b cos(pi x / 2L) on uniform nodes: the exact layer area is
+    2 a L + 4 b L / pi, and the polyline (trapezoid) underestimates it by
+    h^2 (Delta'(L) - Delta'(-L)) / 12 = h^2 b pi / (12 L) + O(h^4). The assembled
+    dolfinx volume must follow that, with observed order 2, and geo's continuous
+    volume must equal the closed form."""
+    L, H, a, b, W = 50.0, 0.01, 0.5, 2.0, 3.0
+    span = 1.0 if dimension == 2 else W
+
+    def delta(x):
+        return a + b * np.cos(np.pi * np.asarray(x) / (2 * L))
+
+    exact = (2 * a * L + 4 * b * L / np.pi) * span
+    err, hs = [], []
+    for nx in (8, 16, 32):
+        x = np.linspace(-L, L, nx + 1)
+        z = None if dimension == 2 else np.array([0.0, 1.0, W])
+        g = geo.build_samples(x, delta(x), L=L, H=H, z=z, ny_fluid=1, ny_solid=2, exact=delta)
+        h = 2 * L / nx
+        vol = g.info["volume"]["solid"]
+        assert g.info["solid_volume_continuous"] == pytest.approx(exact, rel=1e-9)
+        # the leading term of the trapezoid error, to O(h^4)
+        assert (exact - vol) / span == pytest.approx(h**2 * b * np.pi / (12 * L), rel=0.02), nx
+        err.append(exact - vol)
+        hs.append(h)
+    order = np.polyfit(np.log(hs), np.log(err), 1)[0]
+    assert order == pytest.approx(2.0, abs=0.02), (err, order)
 
 
 def test_interface_is_conforming_with_shared_nodes():
@@ -137,7 +199,11 @@ def test_zero_thickness_profile_is_lifted_to_a_valid_mesh():
     assert g.info["clamped"]["count"] == 5
     assert g.info["clamped"]["x_range"] == pytest.approx([-10.0, 10.0])
     assert g.info["min_scaled_jacobian"]["overall"] > 0
-    assert g.info["volume"]["solid"] == pytest.approx(g.info["expected_volume"]["solid"], rel=RTOL)
+    # by hand: nodes every 5 mm, Delta = 0.015 (floor, 1 % of 1.5) at |x| <= 10, then
+    # 0.1, 0.3, ..., 1.5 at |x| = 15 ... 50; trapezoids on x >= 0: 5 (0.015/2 + 2 x 0.015
+    # + 0.1 + 0.3 + ... + 1.3 + 1.5/2) = 28.4375 mm^2, twice that in all
+    assert g.info["volume"]["solid"] == pytest.approx(56.875, rel=RTOL)
+    assert g.info["expected_volume"]["solid"] == pytest.approx(56.875, rel=1e-12)
 
 
 @pytest.mark.parametrize("x, delta, kw, needle", [
