@@ -60,3 +60,31 @@ def test_analyse_on_nested_levels(tmp_path):
     assert res["x_of_diff_max"] == pytest.approx(0.0)
     assert res["level_errors"]["fine"] == pytest.approx(0.5 * 0.01, rel=1e-9)
     assert res["gci_max"] > 0
+
+
+# -- the command's arguments are checked before any run starts (numpy only, no run is made)
+@pytest.mark.parametrize("argv, needle", [
+    (["--levels", "junk", "coarse"], "invalid choice: 'junk'"),
+    (["--ranks", "0"], "must lie in [1, 256]"),
+    (["--ranks", "two"], "whole number"),
+])
+def test_bad_arguments_are_usage_errors(tmp_path, capsys, argv, needle):
+    from ehd3d.validate import main
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--out", str(tmp_path / "v")])
+    assert exc.value.code == 2
+    assert needle in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--scenes", "nosuch"], "no scene 'nosuch'"),
+    (["--levels", "fine", "coarse"], "from coarse to fine"),
+    (["--levels", "coarse", "coarse"], "at most once"),
+])
+def test_bad_scenes_and_levels_stop_before_any_run(tmp_path, capsys, argv, needle):
+    from ehd3d.validate import main
+    assert main([*argv, "--out", str(tmp_path / "v")]) == 2
+    assert needle in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+

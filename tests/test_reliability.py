@@ -1,0 +1,185 @@
+"""The command-line tools under faults: bad inputs stop before anything is
+written, a failed rerun keeps the previous result, a rerun replaces it whole,
+concurrent runs into one directory are refused, user directories are never
+replaced, and an error on one MPI rank ends every rank within seconds."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.dolfinx
+pytest.importorskip("dolfinx")
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE_2D = ROOT / "scenes" / "fig3b-table1-2d.toml"
+SCENE_2D_B = ROOT / "scenes" / "fig6a-table1-2d.toml"
+ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+def _ehd3d(*args, timeout=300, cwd=ROOT, mpi=0):
+    cmd = [sys.executable, "-m", "ehd3d", *map(str, args)]
+    if mpi:
+        cmd = ["mpirun", "-n", str(mpi), *cmd]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=timeout, env=ENV)
+
+
+def _snapshot(d):
+    return {p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(Path(d).rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def previous(tmp_path_factory):
+    """A complete earlier result (2D coarse, pictures, no fields) and its bytes."""
+    out = tmp_path_factory.mktemp("prev") / "result"
+    r = _ehd3d("run", SCENE_2D, "--level", "coarse", "--out", out, "--no-fields")
+    assert r.returncode == 0, r.stderr
+    return out, _snapshot(out)
+
+
+def _fresh_copy(previous, tmp_path):
+    import shutil
+    out = tmp_path / "result"
+    shutil.copytree(previous[0], out)
+    return out
+
+
+def test_a_failing_rerun_leaves_the_previous_result_as_it_was(previous, tmp_path):
+    out = _fresh_copy(previous, tmp_path)
+    short = tmp_path / "short.toml"
+    short.write_text(SCENE_2D.read_text().replace("max_iterations = 30", "max_iterations = 2"))
+    r = _ehd3d("run", short, "--level", "coarse", "--out", out)
+    assert r.returncode == 1
+    assert "did not reach 1e-08 in 2 iterations" in r.stdout and "left as it was" in r.stdout
+    assert _snapshot(out) == previous[1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result", "short.toml"]
+
+
+def test_a_rerun_of_another_scene_replaces_the_whole_result(previous, tmp_path):
+    out = _fresh_copy(previous, tmp_path)
+    r = _ehd3d("run", SCENE_2D_B, "--level", "coarse", "--out", out, "--no-fields", "--no-png")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == [".ehd-output", "gap_midplane.csv", "run.json"]
+    assert json.loads((out / "run.json").read_text())["scene"]["case"]["name"] == "fig6a"
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--level", "junk"], "invalid choice: 'junk'"),
+    (["--flow-factor", "inf"], "--flow-factor must lie in (0, 1e+06]"),
+    (["--flow-factor", "-1"], "--flow-factor must lie in (0, 1e+06]"),
+    (["--nu", "0.7"], "--nu must lie in [0, 0.5)"),
+    (["--thin-floor", "nan"], "--thin-floor must lie in (0, 1)"),
+    (["--layer-sides", "free"], "--layer-sides applies to 3D scenes only"),
+    (["--memory-limit", "0.05"], "needs about 0.2 GB to solve on 1 rank(s), above the limit of 0.05 GB"),
+])
+def test_bad_options_stop_before_anything_is_written(previous, tmp_path, capsys, args, needle):
+    from ehd3d.cli import main
+    out = _fresh_copy(previous, tmp_path)
+    try:
+        code = main(["run", str(SCENE_2D), "--out", str(out), *args])
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    assert code == 2
+    assert needle in capsys.readouterr().err
+    assert _snapshot(out) == previous[1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]
+
+
+def test_outputs_that_cannot_be_used_are_one_line_errors(tmp_path, capsys, monkeypatch):
+    from ehd3d.cli import main
+    (tmp_path / "f").write_text("x")
+    (tmp_path / "mine.txt").write_text("user's")
+    monkeypatch.chdir(tmp_path)
+    for out, needle in ((".", "not empty and was not made by this project"), ("f", "exists and is not a directory"),
+                        ("f/sub", "is not a directory"), ("x" * 300, "allows at most 255")):
+        assert main(["run", str(SCENE_2D), "--out", out]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f", "mine.txt"]
+    assert (tmp_path / "mine.txt").read_text() == "user's"
+
+
+def test_an_infeasible_target_in_a_scene_stops_before_meshing(tmp_path, capsys):
+    from ehd3d.cli import main
+    scene = tmp_path / "flat.toml"
+    scene.write_text(SCENE_2D.read_text().replace('system = "table1"', 'system = "table1"\ntarget = "0.5"'))
+    assert main(["run", str(scene), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "flat.toml" in err and "target" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flat.toml"]
+
+
+def test_a_second_run_into_the_same_directory_is_refused_while_the_first_runs(tmp_path):
+    out = tmp_path / "out"
+    first = subprocess.Popen([sys.executable, "-m", "ehd3d", "run", str(SCENE_2D), "--level", "coarse",
+                              "--out", str(out), "--no-fields", "--no-png"], cwd=ROOT, env=ENV,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 120
+        while not list(tmp_path.glob(".ehd-new-*")):  # the first run has its lock and build directory
+            assert first.poll() is None and time.time() < deadline, first.communicate()
+            time.sleep(0.02)
+        first.send_signal(signal.SIGSTOP)  # hold the first run inside its output transaction
+        try:
+            second = _ehd3d("run", SCENE_2D_B, "--level", "coarse", "--out", out, "--no-fields", "--no-png")
+        finally:
+            first.send_signal(signal.SIGCONT)
+        assert second.returncode == 2 and "another run is writing this directory" in second.stderr
+    finally:
+        stdout, stderr = first.communicate(timeout=300)
+    assert first.returncode == 0, stderr
+    info = json.loads((out / "run.json").read_text())
+    assert info["scene"]["case"]["name"] == "fig3b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_an_error_on_one_rank_ends_every_rank_within_seconds(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text("import sys\nfrom mpi4py import MPI\nfrom geo.parallel import main\n"
+                     "def fn():\n    if MPI.COMM_WORLD.rank == 1:\n        raise KeyError('on rank 1 only')\n"
+                     "    MPI.COMM_WORLD.barrier()\n"
+                     "sys.exit(main(fn, prog='probe'))\n")
+    t0 = time.perf_counter()
+    r = subprocess.run(["mpirun", "-n", "2", sys.executable, str(probe)], capture_output=True, text=True,
+                       timeout=120, env=ENV)
+    assert r.returncode != 0
+    assert time.perf_counter() - t0 < 60
+    assert "probe: error on rank 1 of 2: KeyError" in r.stderr
+
+
+def test_a_bad_output_on_two_ranks_is_one_message_and_exit_2(tmp_path):
+    (tmp_path / "f").write_text("x")
+    r = _ehd3d("run", SCENE_2D, "--out", tmp_path / "f", mpi=2, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.count("exists and is not a directory") == 1
+
+
+# -- geo mesh
+def test_geo_mesh_refuses_a_user_directory_and_a_huge_mesh(tmp_path, capsys, monkeypatch):
+    from geo.cli import main
+    (tmp_path / "mine.txt").write_text("user's")
+    monkeypatch.chdir(tmp_path)
+    assert main(["mesh", str(SCENE_2D), "--out", "."]) == 1
+    assert "not empty and was not made by this project" in capsys.readouterr().err
+    huge = tmp_path / "huge.toml"
+    huge.write_text(SCENE_2D.read_text().replace("nx = 40", "nx = 100000000"))
+    t0 = time.perf_counter()
+    assert main(["mesh", str(huge), "--out", "m"]) == 1
+    err = capsys.readouterr().err
+    assert "huge.toml: [mesh] level coarse" in err and "needs about" in err and "EHD_MEMORY_LIMIT_GB" in err
+    assert time.perf_counter() - t0 < 10
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["huge.toml", "mine.txt"]
+
+
+def test_geo_mesh_takes_a_long_legal_name_and_replaces_its_own_output(tmp_path):
+    out = tmp_path / ("m" * 248)
+    for _ in range(2):
+        r = subprocess.run([sys.executable, "-m", "geo", "mesh", str(SCENE_2D), "--level", "coarse", "--no-png",
+                            "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=300, env=ENV)
+        assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == [".ehd-output", "mesh.h5", "mesh.json", "mesh.msh", "mesh.xdmf"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]
