@@ -13,8 +13,9 @@ model below is fitted to the validation's measured peak resident memory
   and 11.2);
 * 2D: n log n: 2 kB x n x max(1, log2(n) / 15) (fine: 61 MB, measured 58).
 
-Meshing alone (``python -m geo mesh``) needs about 20 kB per cell (gmsh
-model, dolfinx mesh and tags).
+Meshing alone (``python -m geo mesh``, one rank) took 204, 222 and 352 MB for
+1920, 15360 and 122880 cells (fig3b W = L medium, fine, finer): 1.2 kB per
+cell over the base; the estimate uses 2 kB.
 
 :func:`check` refuses a level whose estimate exceeds the limit, before any
 mesh is built, with the estimate in the message. The limit is 90 % of this
@@ -29,7 +30,7 @@ import os
 BASE_MB_PER_RANK = 200.0
 LU3D_MB = 1522.0
 LU2D_KB_PER_DOF = 2.0
-MESH_KB_PER_CELL = 20.0
+MESH_KB_PER_CELL = 2.0
 ENV_LIMIT = "EHD_MEMORY_LIMIT_GB"
 
 

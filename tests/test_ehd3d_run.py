@@ -45,7 +45,8 @@ def test_2d_scene_runs_and_writes_its_outputs(tmp_path):
         for key in ("scene", "versions", "git_commit", "dofs", "cells", "times_s", "wall_time_s", "peak_rss_mb"):
             assert key in saved
         assert saved["versions"]["dolfinx"].startswith("0.9")
-        assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary left
+        assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".ehd-output"]  # no temporary left
+        assert sorted(p.name for p in out.parent.iterdir()) == ["fig3b-2d"]
 
 
 def test_a_run_that_does_not_converge_fails_cleanly(tmp_path):
@@ -60,7 +61,7 @@ def test_a_run_that_does_not_converge_fails_cleanly(tmp_path):
     assert "did not reach" in r.stdout
     info = json.loads((out / "run.json").read_text())
     assert info["converged"] is False and "did not reach 1e-08 in 2 iterations" in info["error"]
-    assert not (out / "gap_midplane.csv").exists()
+    assert sorted(p.name for p in out.iterdir()) == [".ehd-output", "run.json"]  # the record of why, no results
 
 
 def test_an_invalid_scene_fails_before_meshing(tmp_path):

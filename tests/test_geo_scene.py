@@ -61,7 +61,7 @@ def test_design_sets_thickness_and_outlet_pressure():
 
 def test_defaults_fill_the_optional_sections():
     s = geo.loads(MINIMAL_3D)
-    assert s.solver == gscene.SolverSpec("iqn-ils", 1e-8, 30, True, 1)
+    assert s.solver == gscene.SolverSpec("iqn-ils", 1e-8, 30, True)
     assert s.output.spanwise is True and s.boundary.layer_sides == "free" and s.boundary.fluid_sides == "no-slip"
     assert s.mesh.counts("coarse") == gscene.Counts(40, 2, 3, 4)
     assert s.mesh.counts("fine") == gscene.Counts(160, 8, 12, 16)
@@ -119,6 +119,14 @@ def test_unreadable_file_and_bad_toml_name_the_file(tmp_path):
     bad.write_text("[case\nname = 1")
     with pytest.raises(ValueError, match="broken.toml.*TOML"):
         geo.load(bad)
+
+
+def test_a_scene_that_is_not_utf8_names_the_file_and_the_line(tmp_path):
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes(MINIMAL_2D.encode() + "# r\xe9sum\xe9\n".encode("latin-1"))
+    n_lines = MINIMAL_2D.count("\n") + 1
+    with pytest.raises(ValueError, match=rf"latin1.toml: not a UTF-8 text file \(byte \d+, line {n_lines}\)"):
+        geo.load(latin1)
 
 
 def test_custom_slip_formula_feeds_the_design():
