@@ -81,8 +81,11 @@ def table(rows, scene, ranks):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m ehd3d bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scene", default=str(ROOT / "scenes" / "fig3b-table1-wL.toml"))
-    ap.add_argument("--levels", nargs="+", default=["coarse", "medium"])
-    ap.add_argument("--ranks", type=int, default=2)
+    from geo.scene import LEVELS
+
+    from .validate import _positive_int
+    ap.add_argument("--levels", nargs="+", default=["coarse", "medium"], choices=LEVELS)
+    ap.add_argument("--ranks", type=_positive_int, default=2, help="MPI ranks, in [1, 256]")
     ap.add_argument("--out", default=str(ROOT / "results" / "bench3d"))
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--nu-sweep", action="store_true",
@@ -92,8 +95,14 @@ def main(argv=None) -> int:
         rows = nu_sweep(levels=tuple(args.levels))
         print(json.dumps(rows, indent=1) if args.json else nu_table(rows))
         return 0
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    import geo
+    try:
+        geo.load(args.scene)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     rows = run_levels(args.scene, args.levels, args.ranks, out)
     if args.json:
         print(json.dumps(rows, indent=1))
