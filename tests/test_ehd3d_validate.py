@@ -88,3 +88,43 @@ def test_bad_scenes_and_levels_stop_before_any_run(tmp_path, capsys, argv, needl
     assert needle in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
 
+
+
+def _fake_runs(monkeypatch, fail=()):
+    """ehd3d.validate._run replaced by manufactured runs (gap = 2 - tanh(x) + c h^2): no solver."""
+    import ehd3d.validate as v
+    hs = {"coarse": 0.4, "medium": 0.2, "fine": 0.1}
+
+    def fake(scene, level, out, ranks, extra=(), reuse=False):
+        out.mkdir(parents=True)
+        ok = f"{scene.stem}-{level}" not in fail
+        x = np.linspace(-5, 5, 11)
+        g = 2 - np.tanh(x) + 0.1 * hs[level] ** 2
+        if ok:
+            rows = "\n".join(f"{a},{b},{2 - np.tanh(a)}" for a, b in zip(x, g))
+            (out / "gap_midplane.csv").write_text("x,gap_3d,gap_reduced\n" + rows + "\n")
+        info = dict(converged=ok, error=None if ok else "manufactured failure", wall_time_s=1.0,
+                    dofs=dict(fluid=1, solid=1), coupling=dict(iterations=3), peak_rss_mb=dict(sum=1.0),
+                    times_s=dict(reduced_solve_s=1e-3))
+        (out / "run.json").write_text(json.dumps(info))
+        return info
+
+    monkeypatch.setattr(v, "_run", fake)
+
+
+@pytest.mark.dolfinx  # the plots need matplotlib, which the host's test venv does not hold
+def test_a_validation_with_a_failed_run_leaves_the_previous_report_and_keeps_its_own_aside(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    from ehd3d.validate import main
+    out = tmp_path / "validation"
+    args = ["--scenes", "fig3b-table1-2d", "--levels", "coarse", "medium", "fine", "--no-stability", "--out", str(out)]
+    _fake_runs(monkeypatch)
+    assert main(args) == 0
+    report = (out / "report.md").read_text()
+    assert "| fig3b-table1-2d | 2.00 |" in report  # the manufactured order
+    _fake_runs(monkeypatch, fail={"fig3b-table1-2d-fine"})
+    assert main(args) == 1
+    assert (out / "report.md").read_text() == report
+    failed = tmp_path / "validation.failed"
+    assert "manufactured failure" in (failed / "runs" / "fig3b-table1-2d-fine" / "run.json").read_text()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["validation", "validation.failed"]
