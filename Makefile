@@ -1,6 +1,7 @@
 # make env    provision the FEniCSx environment if needed (docker/provision)
-# make test   reduced-model tests in a fresh host venv, then every test inside
-#             the environment, then the MPI-marked tests on 2 ranks
+# make test   reduced-model tests and docker/run's host tests in a fresh host
+#             venv, then every other test inside the environment, then the
+#             MPI-marked tests on 2 ranks
 # make demo   the reduced model's figures into results/figures, then the 3D reference
 #             for fig3b (Table I, W = L, medium level: 0.4 % from the fine level) on 2 MPI
 #             ranks into results/fig3b-table1-wL
@@ -34,7 +35,8 @@ test: env test-host test-env test-mpi
 # only the installed project and its declared test dependencies: proves
 # that ehd_reduced needs nothing but numpy and scipy. pytest runs from the
 # temporary directory so that it imports the installed package, not the
-# checkout.
+# checkout. The tests marked `host` (docker/run called from the host) run
+# here too, and only here.
 test-host:
 	tmp=$$(mktemp -d); trap 'rm -rf "$$tmp"' EXIT; \
 	$(PYTHON) -m venv "$$tmp/venv"; \
@@ -43,7 +45,7 @@ test-host:
 	"$$tmp/venv/bin/python" -m pytest -p no:cacheprovider -m "not dolfinx" "$(CURDIR)/tests" || $(no_tests)
 
 test-env: env
-	$(RUN) python3 -m pytest tests || $(no_tests)
+	$(RUN) python3 -m pytest -m "not host" tests || $(no_tests)
 
 test-mpi: env
 	$(RUN) mpirun -n 2 python3 -m pytest -p no:cacheprovider --color=no -m mpi tests || $(no_tests)
