@@ -92,7 +92,7 @@ def check_output_dir(path, what: str = "--out") -> Path:
     raw = str(path)
     if not raw.strip():
         raise OutputError(f"{what}: empty path")
-    p = Path(os.path.abspath(os.path.expanduser(raw)))
+    p = Path(os.path.realpath(os.path.expanduser(raw)))  # a symbolic link: its directory is the target
     if p == Path(p.anchor):
         raise OutputError(f"{what} {raw}: the root directory cannot be an output directory")
     try:

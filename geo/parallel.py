@@ -18,7 +18,9 @@ next collective call for ever. Two tools prevent that:
 """
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import traceback
 
 
@@ -28,6 +30,15 @@ class RunError(Exception):
     def __init__(self, message: str, code: int = 1):
         super().__init__(message)
         self.code = code
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived (mpirun passes on Ctrl-C and kills as SIGTERM): unwind, so that
+    every ``finally`` runs and no half-built output is left."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated(f"terminated by signal {signum}")
 
 
 def _world():
@@ -70,6 +81,8 @@ def on_root(comm, fn, *args, code=1, catch=(ValueError, OSError, RunError), **kw
 
 def main(fn, prog: str, comm=None) -> int:
     """Run ``fn()`` (returning an exit status) as a command-line entry point under MPI."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(fn() or 0)
     except RunError as exc:
@@ -79,6 +92,13 @@ def main(fn, prog: str, comm=None) -> int:
         return exc.code
     except SystemExit:
         raise
+    except (KeyboardInterrupt, Terminated) as exc:
+        comm = comm or _world()
+        code = 130 if isinstance(exc, KeyboardInterrupt) else 143
+        print(f"{prog}: {exc or 'interrupted'}; nothing of this run was kept", file=sys.stderr, flush=True)
+        if comm.size > 1:
+            comm.Abort(code)
+        return code
     except BaseException as exc:  # noqa: BLE001 - possibly on this rank alone: end every rank
         comm = comm or _world()
         where = f" on rank {comm.rank} of {comm.size}" if comm.size > 1 else ""
@@ -90,7 +110,5 @@ def main(fn, prog: str, comm=None) -> int:
             traceback.print_exc(file=sys.stderr)
             sys.stderr.flush()
             comm.Abort(1)
-        if isinstance(exc, KeyboardInterrupt):
-            return 130
         traceback.print_exc(file=sys.stderr)
         return 1

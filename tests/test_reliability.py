@@ -183,3 +183,18 @@ def test_geo_mesh_takes_a_long_legal_name_and_replaces_its_own_output(tmp_path):
         assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.iterdir()) == [".ehd-output", "mesh.h5", "mesh.json", "mesh.msh", "mesh.xdmf"]
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]
+
+
+def test_sigterm_leaves_the_previous_result_and_no_temporary(previous, tmp_path):
+    out = _fresh_copy(previous, tmp_path)
+    p = subprocess.Popen([sys.executable, "-m", "ehd3d", "run", str(SCENE_2D), "--level", "medium", "--out", str(out)],
+                         cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not list(tmp_path.glob(".ehd-new-*")):
+        assert p.poll() is None and time.time() < deadline, p.communicate()
+        time.sleep(0.02)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143 and "nothing of this run was kept" in err
+    assert _snapshot(out) == previous[1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]
