@@ -3,19 +3,25 @@
 A rectangle (2D) or box (3D) of nx x (ny_f + ny_s) [x nz] cells whose rows are
 mapped so that the first ny_f rows fill the fluid 0 <= y <= H and the rest the
 layer H <= y <= H + Delta(x); cell tag 1 = fluid, 2 = layer. Lengths in mm.
+In 3D the box spans 0 <= z <= W; ``z_nodes`` (nz + 1 increasing values from 0 to W)
+moves its node planes, e.g. to grade the cells toward the side wall z = W.
 """
 import numpy as np
 from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 
-def slab(L, H, delta, nx, ny_f, ny_s, *, W=None, nz=0, comm=MPI.COMM_WORLD):
+def slab(L, H, delta, nx, ny_f, ny_s, *, W=None, nz=0, z_nodes=None, comm=MPI.COMM_WORLD):
     n = ny_f + ny_s
     if W is None:
         msh = dmesh.create_rectangle(comm, [[-L, 0.0], [L, float(n)]], [nx, n], dmesh.CellType.quadrilateral)
     else:
         msh = dmesh.create_box(comm, [[-L, 0.0, 0.0], [L, float(n), W]], [nx, n, nz], dmesh.CellType.hexahedron)
     x = msh.geometry.x
+    if z_nodes is not None:
+        z_nodes = np.asarray(z_nodes, dtype=float)
+        assert W is not None and z_nodes.size == nz + 1 and z_nodes[0] == 0.0 and z_nodes[-1] == W
+        x[:, 2] = np.interp(x[:, 2], np.linspace(0.0, W, nz + 1), z_nodes)
     eta = x[:, 1].copy()
     d = np.asarray(delta(x[:, 0]), dtype=float) * np.ones_like(eta)
     x[:, 1] = np.where(eta <= ny_f + 1e-12, H * eta / ny_f, H + d * (eta - ny_f) / ny_s)

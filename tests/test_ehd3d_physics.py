@@ -1,5 +1,9 @@
-"""ehd3d verification: exact solutions of the parts, the coupled 2D solver against
-the reduced model, and 1 vs 2 MPI ranks."""
+"""ehd3d verification against independent values: exact solutions of the parts, the
+coupled 2D solver against the reduced model (with and without a slip b(x)), the 3D
+solver with roller sides against the 2D (plane-strain) one and the side-wall
+correction of a wide duct, the convective term against the first-order inertial
+correction of lubrication theory, the layer's load against the fluid's momentum
+balance, and a 2-rank solve against a 1-rank one."""
 import sys
 from pathlib import Path
 
@@ -62,8 +66,8 @@ def test_confined_layer_is_exact(dim, formulation, nu):
     V = u.function_space
     x = V.tabulate_dof_coordinates()
     vals = u.x.array.reshape(-1, msh.geometry.dim)
-    lam, G = er.lame(E, nu)
-    exact_y = p * (H + delta - x[:, 1]) / (lam + 2 * G)  # linear through the layer, upward
+    M = E * (1 - nu) / ((1 + nu) * (1 - 2 * nu))  # confined (P-wave) modulus lambda + 2G
+    exact_y = p * (H + delta - x[:, 1]) / M  # linear through the layer, upward
     assert np.abs(vals[:, 1] - exact_y).max() < 1e-10 * exact_y.max()
     assert np.abs(vals[:, 0]).max() < 1e-10 * exact_y.max()
 
@@ -89,25 +93,29 @@ def test_rigid_slit_poiseuille_with_slip(bb):
     assert np.abs(ux - exact).max() < 1e-9 * exact.max()
 
 
-def _reduced_case(nu, delta_mm, xi):
+def _reduced_case(nu, delta_mm, xi, bb=0.0):
     sysm = er.System(L=0.05, H=10e-6, Delta_max=delta_mm * 1e-3, E=9.5e3, nu=nu, mu=MU, rho=1e3, Q=6.25e-10,
                      kappa=0.2)
     d = sysm.dimensionless()
-    red = er.solve(xi, 0.0, gamma=d.gamma, kappa=0.2, phi0=d.phi0, p0_bar=35.0)
+    red = er.solve(xi, bb, gamma=d.gamma, kappa=0.2, phi0=d.phi0, p0_bar=35.0)
     return sysm, red
 
 
-def _coupled_2d(nx, xi, delta_mm=1.0, nu=0.3, comm=MPI.COMM_WORLD, tol=1e-10):
-    sysm, red = _reduced_case(nu, delta_mm, xi)
+def _coupled_2d(nx, xi, delta_mm=1.0, nu=0.3, comm=MPI.COMM_WORLD, tol=1e-10, bb=None):
+    """The 2D coupled solve of a layer delta_mm xi(x / 10) (x in mm; the reduced model's
+    x = x*/(kappa L) = x / 10) with an optional slip b/H = bb(x / 10); returns
+    (interface x, gap, reduced result, coupling result, problem)."""
+    sysm, red = _reduced_case(nu, delta_mm, xi, 0.0 if bb is None else bb)
     msh, ct = slab(L, H, lambda x: delta_mm * xi(x / 10.0), nx, 2, 4, comm=comm)
-    ph = Physics(L=L, H=H, mu=MU, rho=1e3, E=9.5e3, nu=nu, p0=35.0 * sysm.pressure_scale, flux=Q)
+    ph = Physics(L=L, H=H, mu=MU, rho=1e3, E=9.5e3, nu=nu, p0=35.0 * sysm.pressure_scale, flux=Q,
+                 slip=None if bb is None else (lambda x: H * bb(x / 10.0)))
     pb = FSIProblem(msh, ct, ph, log=lambda *a: None).setup()
     xs = pb.x_if[:, 0]
     gred = np.interp(xs / 10.0, red.x, red.gap)
     d0 = np.zeros_like(pb.x_if)
     d0[:, 1] = (gred - 1) * H
     res = pb.solve(d0, red.p[0] * sysm.pressure_scale, tolerance=tol)
-    return xs, 1 + res.d_if[:, 1] / H, red, res
+    return xs, 1 + res.d_if[:, 1] / H, red, res, pb
 
 
 def _xi(s):
@@ -122,7 +130,7 @@ def test_coupled_2d_converges_to_the_reduced_model_as_beta_over_kappa_squared():
     falls with it at order 2 (the Winkler model's asymptotic error)."""
     rel, bk = [], []
     for delta in (1.0, 0.5):
-        xs, g3, red, res = _coupled_2d(400, _xi, delta_mm=delta)
+        xs, g3, red, res, _ = _coupled_2d(400, _xi, delta_mm=delta)
         gred = red.gap_at(xs / 10.0)
         assert res.converged and res.iterations <= 8
         rel.append(np.abs(g3 - gred).max() / np.abs(gred - 1).max())
@@ -147,7 +155,201 @@ def test_coupled_2d_mesh_convergence_order():
 
 @pytest.mark.mpi
 def test_one_and_two_ranks_agree():
-    xs_w, g_w, *_ = _coupled_2d(40, _xi, comm=MPI.COMM_WORLD, tol=1e-11)
-    xs_s, g_s, *_ = _coupled_2d(40, _xi, comm=MPI.COMM_SELF, tol=1e-11)
+    """Under mpirun -n 2: the coupled solve on both ranks (the mesh, the interface tables
+    and the force transfer split between them) against the same solve on rank 0 alone."""
+    world = MPI.COMM_WORLD
+    if world.size != 2:
+        pytest.skip("compares a 2-rank solve with a 1-rank one: runs under mpirun -n 2 (make test's mpi pass)")
+    xs_w, g_w, _, res_w, pb = _coupled_2d(40, _xi, comm=world, tol=1e-11)
+    owned = world.allgather((pb.fmesh.topology.index_map(2).size_local, pb.smesh.topology.index_map(2).size_local,
+                             len(pb.s1_owned)))
+    assert all(min(o) > 0 for o in owned), owned  # each rank owns fluid, layer and interface points
+    serial = None
+    if world.rank == 0:
+        try:
+            xs_s, g_s, _, res_s, _ = _coupled_2d(40, _xi, comm=MPI.COMM_SELF, tol=1e-11)
+            serial = ("ok", xs_s, g_s, res_s.p_in, res_s.iterations)
+        except Exception as exc:  # never leave rank 1 waiting
+            serial = ("error", repr(exc))
+    serial = world.bcast(serial, root=0)
+    assert serial[0] == "ok", serial
+    _, xs_s, g_s, p_s, it_s = serial
     np.testing.assert_allclose(xs_w, xs_s, rtol=0, atol=1e-12)
-    assert np.abs(g_w - g_s).max() < 1e-8
+    assert np.abs(g_w - g_s).max() < 1e-9
+    assert res_w.p_in == pytest.approx(p_s, rel=1e-10)
+    assert res_w.iterations == it_s
+
+
+def _bb(s):
+    """A slip length varying along the channel, b/H from 0.1 to 0.9 (reduced x in [-5, 5])."""
+    return 0.5 + 0.4 * np.sin(np.pi * np.asarray(s) / 5.0)
+
+
+@pytest.mark.slow
+def test_coupled_2d_with_slip_varying_in_x_converges_to_the_reduced_model():
+    """Navier slip b(x) on the bottom wall (Nitsche-Robin) against the reduced model with
+    the same b(x): at beta/kappa = 0.1 and 0.05 the relative gap difference is below the
+    Winkler model's (beta/kappa)^2 and falls at order ~2 (measured 5.3e-3 and 1.6e-3,
+    order 1.76, on nx = 400 where the discretisation error is ~1e-4). The slip itself
+    changes the gap by 5.9e-2 and 1.2e-1 relative (the reduced model with and without
+    it), ten times more than these differences: a solver that ignored b(x) would fail."""
+    rel, bk = [], []
+    for delta in (1.0, 0.5):
+        xs, g3, red, res, _ = _coupled_2d(400, _xi, delta_mm=delta, bb=_bb)
+        assert res.converged
+        gred = red.gap_at(xs / 10.0)
+        rel.append(np.abs(g3 - gred).max() / np.abs(gred - 1).max())
+        bk.append(delta / 50.0 / 0.2)
+        assert rel[-1] < bk[-1] ** 2, (rel, bk)
+        no_slip = _reduced_case(0.3, delta, _xi)[1].gap_at(xs / 10.0)
+        assert np.abs(no_slip - gred).max() / np.abs(gred - 1).max() > 5 * bk[-1] ** 2
+    order = np.log(rel[0] / rel[1]) / np.log(bk[0] / bk[1])
+    assert 1.5 < order < 2.5, (rel, order)
+
+
+def _channel_pressure_drop(h_of, *, L_ch, H_ch, q, rho, nx=20, ny_f=4):
+    """A rigid 2D channel 0 <= y <= h(x) (the ALE mesh motion of the coupled solver with a
+    prescribed interface displacement), flux q: returns p_in - p_out (Pa)."""
+    msh, ct = slab(L_ch, H_ch, lambda x: 0.1 + 0 * x, nx, ny_f, 1)
+    ph = Physics(L=L_ch, H=H_ch, mu=MU, rho=rho or 1.0, E=1e4, nu=0.3, p0=0.0, flux=q, inertia=rho > 0)
+    pb = FSIProblem(msh, ct, ph, log=lambda *a: None).setup()
+    d = np.zeros_like(pb.x_if)
+    d[:, 1] = h_of(pb.x_if[:, 0]) - H_ch
+    pb.move_fluid(d)
+    pb.fluid.solve(0.0)
+    return float(pb.fluid.p_in.value)
+
+
+@pytest.mark.parametrize("expanding", [pytest.param(True, marks=pytest.mark.mpi), False])
+def test_convective_term_gives_the_inertial_correction_of_lubrication_theory(expanding):
+    """Steady flow, flux q per unit width, in a slowly varying channel 0 < y < h(x).
+    At first order in rho, u = u0 + rho u1 with u0 = (6 q / h) eta (1 - eta) (eta = y / h)
+    and, from the stream function q (3 eta^2 - 2 eta^3),
+        u0 u0_x + v0 u0_y = -(q^2 h' / h^3) s'(eta)^2,  s' = 6 eta (1 - eta);
+    mu u1_yy = P1 + that, u1 = 0 at the walls and zero net flux give
+        P1 = (6 / h^3) int (q^2 h' / h^3) s'^2 y (h - y) dy = (54/35) q^2 h' / h^3,
+    so dp/dx = -12 mu q / h^3 + (54/35) rho q^2 h' / h^3 and
+        p_in - p_out = 12 mu q int h^-3 dx - (27/35) rho q^2 (1/h_in^2 - 1/h_out^2):
+    an expanding channel recovers pressure (a smaller drop), a contracting one loses more.
+    (A parabolic-profile momentum integral, (6/5) rho d/dx(q^2/h), gives 6/5 instead of
+    54/35: 22 % less, which this test tells apart.) Here Re delta ~ 0.05: the correction
+    is 0.29 % of the drop; measured against the formula to 5e-4 of itself."""
+    from scipy.integrate import quad
+    Lc, Hc, q, rho = 1.0, 0.01, 5.0, 1e3  # mm, mm, mm^2/s, kg/m^3: Re = rho q / mu = 5, delta = H / L = 0.01
+
+    def h_of(x):  # from Hc to 2 Hc (or back), h' = 0 at both ends (fully developed there)
+        c = np.cos(np.pi * (np.asarray(x) + Lc) / (2 * Lc))
+        return Hc * (1.5 - 0.5 * c) if expanding else Hc * (1.5 + 0.5 * c)
+
+    stokes = _channel_pressure_drop(h_of, L_ch=Lc, H_ch=Hc, q=q, rho=0.0)
+    inertial = _channel_pressure_drop(h_of, L_ch=Lc, H_ch=Hc, q=q, rho=rho)
+    viscous = 12 * MU * q * quad(lambda x: h_of(x) ** -3, -Lc, Lc, epsabs=0, epsrel=1e-12)[0]
+    correction = -27 / 35 * units.density(rho) * q**2 * (1 / h_of(-Lc) ** 2 - 1 / h_of(Lc) ** 2)
+    assert (correction < 0) == expanding
+    # the Stokes run is lubrication theory up to the polyline wall (second order in nx) and delta^2
+    assert stokes == pytest.approx(viscous, rel=2e-3)
+    assert abs(inertial - stokes) > 0.002 * stokes  # inertia changes the answer measurably
+    assert (inertial - stokes) == pytest.approx(correction, rel=5e-3)
+
+
+def _layer_force(pb):
+    """Sum over the layer's interface dofs of its load, per component (all ranks)."""
+    dofs, f = pb.layer_load()
+    out, start = np.zeros(pb.gdim), 0
+    for c, (_, _, _, sd, _) in enumerate(pb.transfer):
+        out[c] = f[start:start + len(sd)].sum()
+        start += len(sd)
+    return pb.comm.allreduce(out)
+
+
+def _fluid_momentum_balance(pb):
+    """Force of the fluid on the layer from the fluid's global momentum balance, without the
+    interface: the inlet and outlet tractions -p_in n and -p0 n (their weak conditions), the
+    traction mu grad(u) n - p n of the bottom wall, and the momentum flux rho u (u.n)
+    through inlet and outlet: F = sum of those tractions - flux (the interface takes the rest)."""
+    fl = pb.fluid
+    u, p = ufl.split(fl.w)
+    n = ufl.FacetNormal(fl.msh)
+    ds = ufl.Measure("ds", domain=fl.msh, subdomain_data=fl.ft)
+    rho = units.density(pb.phys.rho) if pb.phys.inertia else 0.0
+    p_in, p0, mu = float(fl.p_in.value), pb.phys.p0, pb.phys.mu
+    out = np.zeros(pb.gdim)
+    for i in range(pb.gdim):
+        e = ufl.as_vector([1.0 if j == i else 0.0 for j in range(pb.gdim)])
+        t = (-p_in * ufl.dot(n, e) * ds(1) - p0 * ufl.dot(n, e) * ds(2)
+             + ufl.dot(mu * ufl.grad(u) * n - p * n, e) * ds(3)
+             - rho * ufl.dot(u, e) * ufl.dot(u, n) * (ds(1) + ds(2)))
+        out[i] = pb.comm.allreduce(fem.assemble_scalar(fem.form(t)))
+    return out
+
+
+@pytest.mark.mpi
+def test_layer_load_balances_the_fluid_momentum():
+    """The coupled 2D solution: the layer's load vector summed over its interface dofs
+    (the fluid's residual there) equals the force from the fluid's momentum balance over
+    the other boundaries, assembled independently; y: about the bottom pressure integral,
+    which the reduced model gives to its (beta/kappa)^2 accuracy."""
+    xs, g, red, res, pb = _coupled_2d(40, _xi)
+    F = _layer_force(pb)
+    B = _fluid_momentum_balance(pb)
+    assert F[1] > 0  # the fluid pushes the layer up, toward its platform
+    scale_x = res.p_in * H  # the inlet's pressure force, the largest term of the x balance
+    assert abs(F[0] - B[0]) < 2e-5 * scale_x, (F, B)  # measured 2.2e-6 (nx = 40)
+    assert F[1] == pytest.approx(B[1], rel=1e-9)  # measured 1e-15
+    sysm = _reduced_case(0.3, 1.0, _xi)[0]
+    lift_reduced = sysm.pressure_scale * np.trapezoid(red.p, red.x) * 10.0  # dx* = kappa L dx, kappa L = 10 mm
+    assert F[1] == pytest.approx(lift_reduced, rel=0.1 ** 2)
+
+
+@pytest.mark.mpi
+def test_3d_with_roller_sides_is_the_plane_strain_solve_with_the_duct_side_wall_correction():
+    """A 3D half domain (W = 5 mm, symmetry plane z = 0) on the 2D mesh extruded in z, with
+    the layer's side face on rollers: the layer is then in plane strain, so the 3D gap is
+    the same at every z and equals the 2D coupled gap up to the fluid's no-slip side wall.
+    That wall is the one 3D effect: for a wide duct of half-width W and height h the flux
+    at a given pressure gradient is (h^3 W / 12 mu)(-p') (1 - c h / W), with
+    c = (96 / pi^5) sum_{odd n} n^-5 = 0.315 (the classical 1 - 0.630 h / w of a duct of full
+    width w = 2W), so the 3D pressure drop exceeds the 2D one by
+    int h^-3 / (1 - c h / W) dx / int h^-3 dx - 1 (h the gap along the midplane),
+    1.23e-3 here; measured 1.31e-3 (the wall layer, ~2 H wide, on two graded cells).
+    The gaps differ by 2.5e-4 of the deformation, below the side-wall bound c max(g) H / W."""
+    W, nu, delta = 5.0, 0.3, 1.0
+    sysm, red = _reduced_case(nu, delta, _xi)
+    p0 = 35.0 * sysm.pressure_scale
+
+    def solve(W=None):
+        z = None if W is None else np.array([0.0, W - 10 * H, W - H, W])  # cells H and 9 H at the side wall
+        msh, ct = slab(L, H, lambda x: delta * _xi(x / 10.0), 20, 1, 2, W=W, nz=0 if W is None else 3, z_nodes=z)
+        ph = Physics(L=L, H=H, mu=MU, rho=1e3, E=9.5e3, nu=nu, p0=p0, flux=Q if W is None else Q * W, W=W,
+                     symmetric=W is not None, layer_sides="rollers")
+        pb = FSIProblem(msh, ct, ph, log=lambda *a: None).setup()
+        d0 = np.zeros_like(pb.x_if)
+        d0[:, 1] = (red.gap_at(pb.x_if[:, 0] / 10.0) - 1) * H
+        res = pb.solve(d0, red.p[0] * sysm.pressure_scale, tolerance=1e-10)
+        return pb.x_if, 1 + res.d_if[:, 1] / H, res
+
+    x2, g2, r2 = solve()
+    x3, g3, r3 = solve(W)
+    assert r3.converged and r3.iterations <= 8
+    o2 = np.argsort(x2[:, 0])
+    xs, g2 = x2[o2, 0], g2[o2]
+    # every span-wise column of interface points has one gap (plane strain)
+    cols = np.searchsorted(xs, x3[:, 0] - 1e-9)
+    np.testing.assert_allclose(x3[:, 0], xs[cols], atol=1e-9)
+    lo, hi = np.full(xs.size, np.inf), np.full(xs.size, -np.inf)
+    np.minimum.at(lo, cols, g3)
+    np.maximum.at(hi, cols, g3)
+    assert (hi - lo).max() < 1e-5 * (g2 - 1).max()  # measured 1.5e-6
+    mid = np.abs(x3[:, 2]) < 1e-12
+    gm = g3[mid][np.argsort(x3[mid, 0])]
+    c = 96 / np.pi**5 * sum(n**-5.0 for n in range(1, 200, 2))
+    assert c == pytest.approx(0.315, abs=1e-3)
+    assert np.abs(gm - g2).max() < c * g2.max() * H / W * np.abs(g2 - 1).max()
+    # the pressure drop: 3D over 2D against the side-wall correction on the 3D midplane gap
+    xf = np.linspace(-L, L, 20001)
+    h3 = H * np.interp(xf, xs, gm)
+    h2 = H * np.interp(xf, xs, g2)
+    expected = np.trapezoid(h3**-3 / (1 - c * h3 / W), xf) / np.trapezoid(h2**-3, xf) - 1
+    measured = (r3.p_in - p0) / (r2.p_in - p0) - 1
+    assert expected == pytest.approx(1.23e-3, rel=0.05)
+    assert measured == pytest.approx(expected, rel=0.15)
