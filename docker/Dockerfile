@@ -33,9 +33,10 @@ ENTRYPOINT ["/opt/ehd-shape/docker/in-env"]
 # natively); `docker run IMAGE make test` runs the tests instead.
 CMD ["python3", "-m", "ehd3d", "validate", "--out", "validation"]
 
-# The test suite inside the image, as `make test` runs it (the host-venv
-# step needs PyPI). Not part of the final image.
+# The test suite inside the image: every test in the environment, then the
+# MPI-marked ones on 2 ranks (make test's steps but the host venv's, which
+# needs PyPI and tests a host). Not part of the final image.
 FROM env AS test
-RUN make test
+RUN make test-env test-mpi
 
 FROM env
