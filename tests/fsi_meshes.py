@@ -5,16 +5,22 @@ mapped so that the first ny_f rows fill the fluid 0 <= y <= H and the rest the
 layer H <= y <= H + Delta(x); cell tag 1 = fluid, 2 = layer. Lengths in mm.
 In 3D the box spans 0 <= z <= W; ``z_nodes`` (nz + 1 increasing values from 0 to W)
 moves its node planes, e.g. to grade the cells toward the side wall z = W.
+``split=True`` (2D, 2 ranks) puts every fluid cell on rank 0 and every layer cell on
+rank 1, so that all interface data must cross ranks.
 """
 import numpy as np
 from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 
-def slab(L, H, delta, nx, ny_f, ny_s, *, W=None, nz=0, z_nodes=None, comm=MPI.COMM_WORLD):
+def slab(L, H, delta, nx, ny_f, ny_s, *, W=None, nz=0, z_nodes=None, split=False, comm=MPI.COMM_WORLD):
     n = ny_f + ny_s
     if W is None:
-        msh = dmesh.create_rectangle(comm, [[-L, 0.0], [L, float(n)]], [nx, n], dmesh.CellType.quadrilateral)
+        kw = {}
+        if split:
+            assert comm.size == 2, "split needs 2 ranks"
+            kw["partitioner"] = _fluid_layer_partitioner(n, ny_f)
+        msh = dmesh.create_rectangle(comm, [[-L, 0.0], [L, float(n)]], [nx, n], dmesh.CellType.quadrilateral, **kw)
     else:
         msh = dmesh.create_box(comm, [[-L, 0.0, 0.0], [L, float(n), W]], [nx, n, nz], dmesh.CellType.hexahedron)
     x = msh.geometry.x
@@ -31,4 +37,21 @@ def slab(L, H, delta, nx, ny_f, ny_s, *, W=None, nz=0, z_nodes=None, comm=MPI.CO
     mid = dmesh.compute_midpoints(msh, tdim, np.arange(nc, dtype=np.int32))
     tags = np.where(mid[:, 1] < H, 1, 2).astype(np.int32)
     ct = dmesh.meshtags(msh, tdim, np.arange(nc, dtype=np.int32), tags)
+    if split:
+        owned = tags[: msh.topology.index_map(tdim).size_local]
+        assert np.all(owned == comm.rank + 1), "the partition did not put the fluid on rank 0 and the layer on rank 1"
     return msh, ct
+
+
+def _fluid_layer_partitioner(n, ny_f):
+    """Cells whose lowest vertex row is below ny_f (the fluid) to rank 0, the rest to rank 1.
+    create_rectangle numbers the vertices of quadrilaterals column by column,
+    v = i_x (n + 1) + i_y; slab checks the result."""
+    from dolfinx import graph
+
+    def partition(comm, nparts, cell_types, cells):
+        c = np.asarray(cells[0]).reshape(-1, 4)
+        row = c.min(axis=1) % (n + 1)
+        return graph.adjacencylist(np.where(row < ny_f, 0, 1).astype(np.int32))
+
+    return partition

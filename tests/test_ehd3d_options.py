@@ -130,7 +130,8 @@ def test_layer_sides_from_the_command_line(run_cli, tmp_path):
     assert free["gap"].max() > rollers["gap"].max()
     # clamped sides: the gap is exactly 1 on the side face z = W, at x = 0 (gap_spanwise.csv)
     z, g = clamped["span"][:, 0], clamped["span"][:, 1]
-    assert z[-1] == pytest.approx(0.1) and g[-1] == pytest.approx(1.0, abs=1e-11)
+    assert z[-1] == pytest.approx(0.1)  # z / L at the side face
+    assert g[-1] == pytest.approx(1.0, abs=1e-11)
     assert g[:-1].min() > 1.4  # and only there (at x = 0: 1.93 mid-span, 1.50 one cell from the side)
     span = rollers["span"][:, 1]
     assert span.max() - span.min() < 1e-5 * scale  # plane strain: flat in z (measured 7e-7)

@@ -101,12 +101,12 @@ def _reduced_case(nu, delta_mm, xi, bb=0.0):
     return sysm, red
 
 
-def _coupled_2d(nx, xi, delta_mm=1.0, nu=0.3, comm=MPI.COMM_WORLD, tol=1e-10, bb=None):
+def _coupled_2d(nx, xi, delta_mm=1.0, nu=0.3, comm=MPI.COMM_WORLD, tol=1e-10, bb=None, split=False):
     """The 2D coupled solve of a layer delta_mm xi(x / 10) (x in mm; the reduced model's
     x = x*/(kappa L) = x / 10) with an optional slip b/H = bb(x / 10); returns
     (interface x, gap, reduced result, coupling result, problem)."""
     sysm, red = _reduced_case(nu, delta_mm, xi, 0.0 if bb is None else bb)
-    msh, ct = slab(L, H, lambda x: delta_mm * xi(x / 10.0), nx, 2, 4, comm=comm)
+    msh, ct = slab(L, H, lambda x: delta_mm * xi(x / 10.0), nx, 2, 4, comm=comm, split=split)
     ph = Physics(L=L, H=H, mu=MU, rho=1e3, E=9.5e3, nu=nu, p0=35.0 * sysm.pressure_scale, flux=Q,
                  slip=None if bb is None else (lambda x: H * bb(x / 10.0)))
     pb = FSIProblem(msh, ct, ph, log=lambda *a: None).setup()
@@ -154,16 +154,22 @@ def test_coupled_2d_mesh_convergence_order():
 
 
 @pytest.mark.mpi
-def test_one_and_two_ranks_agree():
-    """Under mpirun -n 2: the coupled solve on both ranks (the mesh, the interface tables
-    and the force transfer split between them) against the same solve on rank 0 alone."""
+@pytest.mark.parametrize("split", [False, True], ids=["partitioner", "fluid|layer"])
+def test_one_and_two_ranks_agree(split):
+    """Under mpirun -n 2: the coupled solve on both ranks against the same solve on rank 0
+    alone. Partitions: dolfinx's (each rank owns fluid, layer and interface points), and
+    all fluid on rank 0 with all of the layer on rank 1 (every interface value, load and
+    displacement, crosses ranks)."""
     world = MPI.COMM_WORLD
     if world.size != 2:
         pytest.skip("compares a 2-rank solve with a 1-rank one: runs under mpirun -n 2 (make test's mpi pass)")
-    xs_w, g_w, _, res_w, pb = _coupled_2d(40, _xi, comm=world, tol=1e-11)
+    xs_w, g_w, _, res_w, pb = _coupled_2d(40, _xi, comm=world, tol=1e-11, split=split)
     owned = world.allgather((pb.fmesh.topology.index_map(2).size_local, pb.smesh.topology.index_map(2).size_local,
                              len(pb.s1_owned)))
-    assert all(min(o) > 0 for o in owned), owned  # each rank owns fluid, layer and interface points
+    if split:
+        assert owned[0][1] == owned[1][0] == 0 and owned[0][0] > 0 and owned[1][1] > 0, owned
+    else:
+        assert all(min(o) > 0 for o in owned), owned  # each rank owns fluid, layer and interface points
     serial = None
     if world.rank == 0:
         try:
