@@ -14,24 +14,26 @@
 ARG BASE=debian:trixie-slim
 FROM ${BASE} AS env
 
-COPY docker/packages.txt docker/install-packages /tmp/ehd-provision/
-RUN /tmp/ehd-provision/install-packages /tmp/ehd-provision/packages.txt \
-    && rm -rf /tmp/ehd-provision
-
 # Open MPI 5 as root over shared memory (docker/in-env sets the same, and
 # also PYTHONPATH, HOME, MPLCONFIGDIR and an Xvfb display for pyvista).
+# These settings come before the package layer: with podman's vfs storage
+# every step after it copies the whole 3 GB file system.
 ENV OMPI_ALLOW_RUN_AS_ROOT=1 \
     OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 \
     OMPI_MCA_btl=self,sm \
     OMPI_MCA_pml=ob1 \
     PRTE_MCA_rmaps_default_mapping_policy=:oversubscribe
-
-COPY . /opt/ehd-shape
 WORKDIR /opt/ehd-shape
 ENTRYPOINT ["/opt/ehd-shape/docker/in-env"]
 # The default job is the validation (docker/run inside the image runs commands
 # natively); `docker run IMAGE make test` runs the tests instead.
 CMD ["python3", "-m", "ehd3d", "validate", "--out", "validation"]
+
+COPY docker/packages.txt docker/install-packages /tmp/ehd-provision/
+RUN /tmp/ehd-provision/install-packages /tmp/ehd-provision/packages.txt \
+    && rm -rf /tmp/ehd-provision
+
+COPY . /opt/ehd-shape
 
 # The test suite inside the image: every test in the environment, then the
 # MPI-marked ones on 2 ranks (make test's steps but the host venv's, which
