@@ -153,6 +153,28 @@ def test_coupled_2d_mesh_convergence_order():
     assert 1.6 < slope < 2.6, (err, slope)
 
 
+_SERIAL = {}
+
+
+def _serial_reference(world):
+    """The 1-rank solve, on rank 0 with COMM_SELF (once per session), sent to every rank.
+    The other rank waits without spinning, so the solve has a core to itself."""
+    import time
+    if "ref" not in _SERIAL:
+        out = None
+        if world.rank == 0:
+            try:
+                xs_s, g_s, _, res_s, _ = _coupled_2d(40, _xi, comm=MPI.COMM_SELF, tol=1e-11)
+                out = ("ok", xs_s, g_s, res_s.p_in, res_s.iterations)
+            except Exception as exc:  # never leave rank 1 waiting
+                out = ("error", repr(exc))
+        req = world.Ibarrier()
+        while not req.Test():
+            time.sleep(0.005)
+        _SERIAL["ref"] = world.bcast(out, root=0)
+    return _SERIAL["ref"]
+
+
 @pytest.mark.mpi
 @pytest.mark.parametrize("split", [False, True], ids=["partitioner", "fluid|layer"])
 def test_one_and_two_ranks_agree(split):
@@ -170,14 +192,7 @@ def test_one_and_two_ranks_agree(split):
         assert owned[0][1] == owned[1][0] == 0 and owned[0][0] > 0 and owned[1][1] > 0, owned
     else:
         assert all(min(o) > 0 for o in owned), owned  # each rank owns fluid, layer and interface points
-    serial = None
-    if world.rank == 0:
-        try:
-            xs_s, g_s, _, res_s, _ = _coupled_2d(40, _xi, comm=MPI.COMM_SELF, tol=1e-11)
-            serial = ("ok", xs_s, g_s, res_s.p_in, res_s.iterations)
-        except Exception as exc:  # never leave rank 1 waiting
-            serial = ("error", repr(exc))
-    serial = world.bcast(serial, root=0)
+    serial = _serial_reference(world)
     assert serial[0] == "ok", serial
     _, xs_s, g_s, p_s, it_s = serial
     np.testing.assert_allclose(xs_w, xs_s, rtol=0, atol=1e-12)
@@ -226,7 +241,7 @@ def _channel_pressure_drop(h_of, *, L_ch, H_ch, q, rho, nx=20, ny_f=4):
     return float(pb.fluid.p_in.value)
 
 
-@pytest.mark.parametrize("expanding", [pytest.param(True, marks=pytest.mark.mpi), False])
+@pytest.mark.parametrize("expanding", [True, False])
 def test_convective_term_gives_the_inertial_correction_of_lubrication_theory(expanding):
     """Steady flow, flux q per unit width, in a slowly varying channel 0 < y < h(x).
     At first order in rho, u = u0 + rho u1 with u0 = (6 q / h) eta (1 - eta) (eta = y / h)

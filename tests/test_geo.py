@@ -132,7 +132,8 @@ def test_layer_volume_converges_at_second_order_to_a_closed_form(dimension):
     2 a L + 4 b L / pi, and the polyline (trapezoid) underestimates it by
     h^2 (Delta'(L) - Delta'(-L)) / 12 = h^2 b pi / (12 L) + O(h^4). The assembled
     dolfinx volume must follow that, with observed order 2, and geo's continuous
-    volume must equal the closed form."""
+    volume must equal the closed form. The platform's assembled area (the chords' length)
+    falls short of the arc length int sqrt(1 + Delta'^2) dx at second order too."""
     L, H, a, b, W = 50.0, 0.01, 0.5, 2.0, 3.0
     span = 1.0 if dimension == 2 else W
 
@@ -140,7 +141,10 @@ def test_layer_volume_converges_at_second_order_to_a_closed_form(dimension):
         return a + b * np.cos(np.pi * np.asarray(x) / (2 * L))
 
     exact = (2 * a * L + 4 * b * L / np.pi) * span
-    err, hs = [], []
+    from scipy.integrate import quad
+    arc = quad(lambda t: np.hypot(1.0, b * np.pi / (2 * L) * np.sin(np.pi * t / (2 * L))), -L, L,
+               epsabs=0, epsrel=1e-13)[0]  # the platform's length, exact
+    err, hs, arc_err = [], [], []
     for nx in (8, 16, 32):
         x = np.linspace(-L, L, nx + 1)
         z = None if dimension == 2 else np.array([0.0, 1.0, W])
@@ -152,8 +156,14 @@ def test_layer_volume_converges_at_second_order_to_a_closed_form(dimension):
         assert (exact - vol) / span == pytest.approx(h**2 * b * np.pi / (12 * L), rel=0.02), nx
         err.append(exact - vol)
         hs.append(h)
+        if dimension == 3:  # the layer's side face is the same polyline area
+            assert g.info["area"]["solid_side"] == pytest.approx(vol / span, rel=RTOL)
+        arc_err.append(arc * span - g.info["area"]["platform"])  # chords are shorter than the arc
     order = np.polyfit(np.log(hs), np.log(err), 1)[0]
     assert order == pytest.approx(2.0, abs=0.02), (err, order)
+    assert min(arc_err) > 0
+    arc_order = np.polyfit(np.log(hs), np.log(arc_err), 1)[0]
+    assert arc_order == pytest.approx(2.0, abs=0.05), (arc_err, arc_order)
 
 
 def test_interface_is_conforming_with_shared_nodes():
