@@ -50,10 +50,13 @@ class Physics:
     W: float | None = None  # half width (mm), 3D
     symmetric: bool = False
     slip: object = None  # callable x (mm) -> b (mm), or None
-    inertia: bool = True
+    inertia: bool = True  # the convective term (False for the Stokes model)
     layer_ends: str = "rollers"
     layer_sides: str = "free"
     formulation: str = "mixed"
+    fluid_model: str = "navier-stokes"  # "navier-stokes" | "stokes" | "lubrication"
+    layer_solver: str = "direct"  # "direct" (MUMPS LU) | "iterative"; run.py resolves "auto"
+    layer_rtol: float = 1e-10  # relative residual of the iterative layer solve
 
 
 class CouplingError(RuntimeError):
