@@ -8,9 +8,14 @@ a target gap), :func:`inverse_b` (layer profile for a target gap),
 :mod:`ehd_reduced.fields`. The paper's cases: :mod:`ehd_reduced.cases`.
 Dimensional systems and groups: :mod:`ehd_reduced.params`.
 
+Every solve and inverse problem estimates its memory before allocating and
+refuses above a limit: :mod:`ehd_reduced.memory` (``max_memory=``, the
+environment variable ``EHD_REDUCED_MAX_MEMORY``).
+
 Needs only numpy and scipy (matplotlib for :mod:`ehd_reduced.plots`).
 """
-from .errors import ChannelClosedError, ConvergenceError, InfeasibleTargetError
+from . import memory
+from .errors import ChannelClosedError, ConvergenceError, InfeasibleTargetError, MemoryLimitError
 from .forward import METHODS, ForwardResult, solve
 from .inverse import DesignResult, SlipDesign, inverse_a, inverse_b, inverse_c
 from .params import TABLE1, TABLE2, Dimensionless, System, lame, system
@@ -21,6 +26,6 @@ __all__ = [
     "solve", "ForwardResult", "METHODS",
     "inverse_a", "inverse_b", "inverse_c", "DesignResult", "SlipDesign",
     "System", "Dimensionless", "TABLE1", "TABLE2", "system", "lame",
-    "ChannelClosedError", "ConvergenceError", "InfeasibleTargetError",
+    "ChannelClosedError", "ConvergenceError", "InfeasibleTargetError", "MemoryLimitError", "memory",
     "__version__",
 ]

@@ -65,8 +65,25 @@ def tail(values: np.ndarray) -> float:
 def interp(values: np.ndarray, a: float, b: float, x: np.ndarray) -> np.ndarray:
     """Barycentric interpolation of Lobatto-point values at x (inside [a, b])."""
     n = values.shape[0]
+    x = np.asarray(x, dtype=float)
+    # in chunks of points, so that the (points x n) work matrices stay near _CHUNK entries
+    # (unchunked, 1e7 points at n = 65 took 21.5 GB)
+    rows = max(1, _CHUNK // n)
+    if x.ndim == 1 and x.size > rows:
+        out = np.empty(x.size)
+        for i in range(0, x.size, rows):
+            out[i:i + rows] = _interp(values, a, b, x[i:i + rows])
+        return out
+    return _interp(values, a, b, x)
+
+
+_CHUNK = 1 << 18  # entries of one chunk's work matrix (2 MB)
+
+
+def _interp(values, a, b, x):
+    n = values.shape[0]
     t, _, w = _ref(n)
-    s = (2.0 * np.asarray(x, dtype=float) - (a + b)) / (b - a)
+    s = (2.0 * x - (a + b)) / (b - a)
     d = s[..., None] - t
     exact = d == 0.0
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -38,6 +38,23 @@ def in_range(name: str, value, lo: float, hi: float, *, lo_open=False, hi_open=F
     return v
 
 
+#: kappa = x_c / L: x runs over [-1/kappa, 1/kappa]. Outside this range the domain
+#: or the grid spacing leave the floating-point range of the interpolants (measured:
+#: kappa = 1e300 gave a NaN pressure drop, kappa = 5e-324 made 1/kappa infinite).
+KAPPA_RANGE = (1e-12, 1e12)
+#: the largest gap the solvers accept (an estimate made before solving): the flux
+#: condition carries g^3 (g + 4 bb), so far larger gaps overflow double precision.
+GAP_MAX = 1e12
+#: the largest slip length over H: b/H = 1e12 is perfect slip to double precision
+#: (the factor (g + bb) / (g + 4 bb) is 1/4 to 1e-12), and 4 b/H overflows near 4.5e307.
+SLIP_MAX = 1e12
+
+
+def kappa(value) -> float:
+    """kappa in KAPPA_RANGE."""
+    return in_range("kappa", value, *KAPPA_RANGE)
+
+
 def finite(name: str, value) -> float:
     return _finite_scalar(name, value)
 

@@ -126,13 +126,24 @@ def main(argv=None) -> int:
     ap.add_argument("--plot", metavar="PATH", help="also write the error-against-time plot (PNG)")
     ap.add_argument("--quick", action="store_true", help="fd-newton only up to n = 10001")
     args = ap.parse_args(argv)
+    from .cli import _CliError, _error, _os_reason, check_output_path
+    try:
+        if args.plot:  # before the benchmark runs, not after
+            check_output_path(args.plot, "--plot")
+    except _CliError as exc:
+        _error(str(exc))
+        return 1
     rows, tcurve = run(quick=args.quick)
     if args.json:
         print(json.dumps(dict(machine=_machine(), rows=rows, pressure_drop_curve_s=tcurve), indent=1))
     else:
         print(format_table(rows, tcurve))
     if args.plot:
-        plot(rows, args.plot)
+        try:
+            plot(rows, args.plot)
+        except OSError as exc:
+            _error(f"cannot write {args.plot}: {_os_reason(exc, args.plot)}")
+            return 1
         print(f"wrote {args.plot}", file=sys.stderr)
     return 0
 

@@ -16,6 +16,15 @@ fig6a     inverse C for bottom shear 0.12 on gap 2 - 0.95 tanh(s / 0.25), then i
 fig6b     as fig6a with gap 2 - 0.95 cos(pi s)
 ========  ================================================================
 
+Regularisation (listed in each result's ``regularisation``): the inverse-B
+cases fig2b, fig3b, fig5b and fig6a are scaled to max xi = 1 (exact: the gap
+is unchanged, beta and phi0 grow); no case needs the shift. Figure 6's
+inverse C needs b/H up to 11.6 for the shear 0.12, and the paper caps slip
+"to a value on the order of 10 H": the cap scales the slip by 0.86, so the
+bottom shear misses 0.12 by up to 16 % (at the slip's maximum). That miss is
+accepted explicitly (``inverse_c(..., accept=("cap",))``) and reported in
+``accepted``; the inverse B that follows meets its gap target.
+
 ``CAPTIONS`` holds the values printed in the paper's captions (Table I
 system) for comparison; fig6b's printed phi0 (2.85e-5) is a typo for 2.85e-6,
 since its beta is 0.02 like fig4b's.
@@ -107,7 +116,9 @@ class CaseResult:
 
     ``gap_target`` is the inverse-B target (None for the forward-only cases
     fig2a and fig3a; for fig4a and fig5a it is the linear gap that the layer was
-    designed for before the slip was added). ``steps`` says how the case was built.
+    designed for before the slip was added). ``steps`` says how the case was built;
+    ``regularisation`` lists the regularisation steps that fired and ``accepted``
+    the misses of a target that the case accepts (figure 6's slip cap).
     """
 
     name: str
@@ -128,12 +139,14 @@ class CaseResult:
     forward: ForwardResult = field(repr=False)
     xi_at: Callable = field(repr=False, compare=False)
     b_over_H_at: Callable = field(repr=False, compare=False)
+    accepted: tuple = ()
 
     def to_dict(self) -> dict:
         """JSON-ready summary: groups and arrays on x."""
         d = dict(case=self.name, title=self.title, system=self.system, steps=list(self.steps),
                  gamma=self.gamma, kappa=self.kappa, beta=self.beta, phi0=self.phi0, p0_bar=self.p0_bar,
-                 regularisation=list(self.regularisation), pressure_drop=self.forward.pressure_drop,
+                 regularisation=list(self.regularisation), accepted=list(self.accepted),
+                 pressure_drop=self.forward.pressure_drop,
                  x=self.x.tolist(), xi=self.xi.tolist(), gap=self.gap.tolist(),
                  b_over_H=self.b_over_H.tolist(), shear_bottom=self.forward.shear_bottom.tolist(),
                  p=self.forward.p.tolist())
@@ -192,23 +205,25 @@ def _run(name, system, x) -> CaseResult:
     steps = ["inverse B"]
     slip = 0.0
     if name in ("fig6a", "fig6b"):
-        c = inverse_c(SHEAR_TARGET, TARGETS[name], kappa=KAPPA, x=xg)
+        # the paper caps the slip near 10 H and accepts the shear that gives (section III.C)
+        c = inverse_c(SHEAR_TARGET, TARGETS[name], kappa=KAPPA, x=xg, accept=("cap",))
         slip = c.b_over_H_at
         steps = [f"inverse C for bottom shear {SHEAR_TARGET}", "inverse B with that slip"]
         reg_c = tuple(f"inverse C {s}" for s in c.regularisation)
+        acc_c = tuple(f"inverse C {s}" for s in c.accepted)
     else:
-        reg_c = ()
+        reg_c = acc_c = ()
     des = inverse_b(TARGETS[name], slip, phi0=d.phi0, beta=d.beta, **common)
     bfun = slip if callable(slip) else (lambda z: np.zeros_like(np.asarray(z, dtype=float)))
     return _case(name, sname, tuple(steps), des.forward, des.gap_target, des.beta, reg_c + des.regularisation,
-                 des.xi_at, bfun)
+                 des.xi_at, bfun, acc_c + des.accepted)
 
 
-def _case(name, sname, steps, fwd, target, beta, reg, xi_at, b_at):
+def _case(name, sname, steps, fwd, target, beta, reg, xi_at, b_at, accepted=()):
     return CaseResult(name=name, title=TITLES[name], system=sname, steps=steps, x=fwd.x, xi=fwd.xi,
                       b_over_H=fwd.b_over_H, gap=fwd.gap, gap_target=target, gamma=fwd.gamma, kappa=fwd.kappa,
                       beta=beta, phi0=fwd.phi0, p0_bar=fwd.p0_bar, regularisation=tuple(reg), forward=fwd,
-                      xi_at=xi_at, b_over_H_at=b_at)
+                      xi_at=xi_at, b_over_H_at=b_at, accepted=tuple(accepted))
 
 
 # ------------------------------------------------------------- figure 7

@@ -18,16 +18,21 @@ Commands
 ``bench [ARGS ...]``
     Hand ARGS to ``ehd_reduced.bench.main`` (imported only when asked for).
 
-Exit codes: 0 success; 1 the library refused the request (``error: ...`` on
-stderr, no traceback: a parameter out of range, a channel that closes, a
-solver that does not converge); 2 bad command-line arguments (argparse's
-message names the argument). Files (``-o``) are written to a temporary name
-in the target directory and renamed into place.
+Exit codes: 0 success; 1 the library refused the request or an output
+cannot be written (one line ``error: ...`` on stderr, no traceback: a
+parameter out of range, a channel that closes, a solver that does not
+converge, an infeasible target, a request above the memory limit, an output
+path that is too long, not writable or under a regular file: the message
+names the path); 2 bad command-line arguments (argparse's message names the
+argument). Output paths (``-o``, ``--out``, ``bench --plot``) are checked
+before anything is computed; files are written to a temporary name in the
+target directory and renamed into place.
 """
 from __future__ import annotations
 
 import argparse
 import ast
+import errno
 import importlib
 import importlib.util
 import json
@@ -39,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cases
+from . import cases, memory
 from ._io import write_text
 from .errors import ConvergenceError
 from .forward import METHODS
@@ -183,7 +188,67 @@ def _jsonable(obj):
 
 def write_atomic(path, text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file in the same directory and os.replace."""
-    return write_text(path, text)
+    try:
+        return write_text(path, text)
+    except OSError as exc:
+        raise _CliError(f"cannot write {path}: {_os_reason(exc, path)}") from None
+
+
+def _existing_ancestor(p: Path) -> Path:
+    while not os.path.lexists(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _os_reason(exc: OSError, path) -> str:
+    """Why an OSError happened, in words about the user's path (not a temporary name)."""
+    p = Path(os.path.abspath(os.path.expanduser(str(path))))
+    anc = _existing_ancestor(p.parent)
+    if exc.errno in (errno.ENOTDIR, errno.EEXIST) and not anc.is_dir():
+        return f"{anc} is not a directory"
+    if exc.errno == errno.EISDIR or (p.is_dir() and exc.errno in (errno.EEXIST, errno.EISDIR)):
+        return f"{p} is a directory"
+    if exc.errno == errno.ENAMETOOLONG:
+        return "a file name in it is longer than the file system allows"
+    if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return f"no permission to write in {anc} ({exc.strerror})"
+    return exc.strerror or str(exc)
+
+
+def check_output_path(path, what: str, kind: str = "file") -> Path:
+    """Refuse, before anything is computed, an output path that cannot be written:
+    a name longer than the file system allows, a parent that is a regular file, a
+    directory where a file is wanted (or a file where a directory is), a parent
+    without write permission. Nothing is created. Raises _CliError naming it."""
+    raw = str(path)
+    if not raw.strip():
+        raise _CliError(f"{what}: empty path")
+    p = Path(os.path.abspath(os.path.expanduser(raw)))
+    anc = _existing_ancestor(p)
+    try:
+        name_max = os.pathconf(anc if anc.is_dir() else anc.parent, "PC_NAME_MAX")
+        path_max = os.pathconf(anc if anc.is_dir() else anc.parent, "PC_PATH_MAX")
+    except (OSError, ValueError):
+        name_max, path_max = 255, 4096
+    for part in p.parts[1:]:
+        if len(os.fsencode(part)) > name_max:
+            raise _CliError(f"{what} {raw}: the name {part[:40]!r}... has {len(os.fsencode(part))} bytes; this "
+                            f"file system allows at most {name_max}")
+    if len(os.fsencode(str(p))) >= path_max:
+        raise _CliError(f"{what} {raw}: the path has {len(os.fsencode(str(p)))} bytes; at most {path_max - 1} allowed")
+    if anc == p:  # the path itself exists
+        if kind == "file" and p.is_dir():
+            raise _CliError(f"{what} {raw}: is a directory, not a file")
+        if kind == "dir" and not p.is_dir():
+            raise _CliError(f"{what} {raw}: exists and is not a directory")
+        where = p if kind == "dir" else p.parent
+    else:
+        if not anc.is_dir():
+            raise _CliError(f"{what} {raw}: {anc} is not a directory")
+        where = anc
+    if not os.access(where, os.W_OK | os.X_OK):
+        raise _CliError(f"{what} {raw}: no permission to write in {where}")
+    return p
 
 
 def _emit(args, payload: dict, summary: str) -> None:
@@ -206,6 +271,10 @@ def _extremes(label, x, y, fmt="{:.4g}"):
 
 # ------------------------------------------------------------ commands
 def _cmd_design(args) -> int:
+    if args.output is not None:
+        check_output_path(args.output, "-o")
+    if args.n is not None:  # the grid itself is allocated here, so check before it is
+        memory.check(f"design --case {args.case} on {args.n} points", memory.estimate_inverse("B", args.n))
     x = None if args.n is None else np.linspace(-1.0 / cases.KAPPA, 1.0 / cases.KAPPA, args.n)
     res = cases.run(args.case, args.system, x=x)
     d = res.to_dict()
@@ -220,6 +289,7 @@ def _cmd_design(args) -> int:
              f"  paper caption: beta = {cap['beta']:g}, phi0 = {cap['phi0']:g}, p0_bar = {cap['p0_bar']:g}",
              "  regularisation:" + (" none" if not res.regularisation else ""),
              *[f"    - {s}" for s in res.regularisation],
+             *(["  accepted misses of a target:", *[f"    - {s}" for s in res.accepted]] if res.accepted else []),
              _extremes("gap", res.x, res.gap),
              _extremes("xi", res.x, res.xi),
              _extremes("b/H", res.x, res.b_over_H),
@@ -231,12 +301,17 @@ def _cmd_design(args) -> int:
 
 
 def _cmd_solve(args) -> int:
+    from . import _validate
     from .forward import solve
+    if args.output is not None:
+        check_output_path(args.output, "-o")
+    _validate.kappa(args.kappa)
+    memory.check(f"solve(method={args.method!r}) on {args.n} points", memory.estimate_solve(args.n, args.method))
     x = np.linspace(-1.0 / args.kappa, 1.0 / args.kappa, args.n)
     r = solve(args.xi, args.b, gamma=args.gamma, kappa=args.kappa, phi0=args.phi0, p0_bar=args.p0_bar, x=x,
               method=args.method)
     d = dict(xi_formula=args.xi.text, b_over_H_formula=args.b.text, gamma=r.gamma, kappa=r.kappa, phi0=r.phi0,
-             p0_bar=r.p0_bar, method=r.method, success=r.success, status=r.status, message=r.message,
+             p0_bar=r.p0_bar, method=r.method, message=r.message,
              n_nodes=r.n_nodes, newton_iterations=r.newton_iterations, error_estimate=r.error_estimate,
              pressure_drop=r.pressure_drop, x=r.x, xi=r.xi, b_over_H=r.b_over_H, p=r.p, h=r.h, gap=r.gap,
              shear_bottom=r.shear_bottom)
@@ -256,10 +331,16 @@ def _cmd_figures(args) -> int:
         from . import plots
     except ImportError as exc:
         raise _CliError(f"the figures need matplotlib ({exc}); install it with: pip install matplotlib") from None
+    check_output_path(args.out, "--out", kind="dir")
     t0 = time.perf_counter()
     names = plots.FIGURES if not args.only else tuple(args.only)
-    plots.make_all(args.out, args.system, names=names,
-                   log=lambda p, s: print(f"{p}  ({s:.2f} s)", flush=True))
+    try:
+        plots.make_all(args.out, args.system, names=names,
+                       log=lambda p, s: print(f"{p}  ({s:.2f} s)", flush=True))
+    except OSError as exc:
+        target = exc.filename if exc.filename and not os.path.basename(str(exc.filename)).startswith(".ehd-tmp") \
+            else args.out
+        raise _CliError(f"cannot write the figures into {args.out}: {_os_reason(exc, target)}") from None
     print(f"total {time.perf_counter() - t0:.2f} s for {len(names)} figure(s)")
     return 0
 
@@ -345,6 +426,19 @@ def main(argv=None) -> int:
         except OSError:
             pass
         return 1
-    except (ValueError, ConvergenceError, _CliError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except (ValueError, ConvergenceError, _CliError) as exc:
+        _error(str(exc))
         return 1
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        _error(f"{where}{exc.strerror or exc}")
+        return 1
+    except MemoryError as exc:
+        _error(f"out of memory ({exc or 'MemoryError'}); the estimate was below the limit of "
+               f"{memory.fmt_bytes(memory.limit())}: lower the limit ({memory.ENV}) or the grid size")
+        return 1
+
+
+def _error(msg: str) -> None:
+    """One line on stderr: ``error: ...``."""
+    print("error: " + " ".join(msg.split()), file=sys.stderr)

@@ -1,7 +1,8 @@
 """Exceptions of the reduced model.
 
 Bad arguments raise :class:`ValueError`. A request that is well formed but
-physically impossible raises a subclass of it that says where and why.
+physically impossible raises a subclass of it that says where and why; a
+request too large for the memory limit raises :class:`MemoryLimitError`.
 """
 from __future__ import annotations
 
@@ -28,13 +29,55 @@ class ChannelClosedError(ValueError):
 
 
 class InfeasibleTargetError(ValueError):
-    """An inverse problem's target needs an unphysical input (negative slip or
-    thickness) and regularisation was switched off."""
+    """An inverse problem's target cannot be met by a physical input.
 
-    def __init__(self, what: str, x: float, detail: str = ""):
+    Raised when the target needs an unphysical input (negative slip or
+    thickness, slip above the cap) and regularisation is off, or when the
+    regularised design's verifying forward solve misses the target by more
+    than the tolerance and the step that made it miss was not accepted.
+
+    Attributes
+    ----------
+    x : float
+        Where (dimensionless x): the largest miss, or where the target needs
+        the unphysical input.
+    miss : float or None
+        By how much the regularised design misses the target (None when no
+        design was tried).
+    step : str or None
+        The regularisation step(s) that made it miss ("shift", "cap", "shift
+        and cap"), or None.
+    reason : str
+        Why the target is infeasible.
+    """
+
+    def __init__(self, what: str, x: float, detail: str = "", *, miss: float | None = None,
+                 step: str | None = None, reason: str = ""):
         self.x = float(x)
-        super().__init__(f"target {what} at x = {self.x:.6g}" + (f" ({detail})" if detail else ""))
+        self.miss = None if miss is None else float(miss)
+        self.step = step
+        self.reason = reason
+        super().__init__(f"target {what} at x = {self.x:.6g}" + (f" ({detail})" if detail else "")
+                         + (f": {reason}" if reason else ""))
 
 
 class ConvergenceError(RuntimeError):
     """A solver did not converge; the message says which and where it stopped."""
+
+
+class MemoryLimitError(MemoryError, ValueError):
+    """The estimated memory of a request is above the limit (see :mod:`ehd_reduced.memory`).
+
+    A :class:`MemoryError` (nothing was allocated) and a :class:`ValueError` (the
+    request's size is the bad argument). Attributes ``estimate`` and ``limit`` in bytes.
+    """
+
+    def __init__(self, what: str, estimate: float, limit: float, hint: str = ""):
+        from .memory import ENV, fmt_bytes
+        self.estimate = float(estimate)
+        self.limit = float(limit)
+        super().__init__(
+            f"{what} needs about {fmt_bytes(estimate)}, above the memory limit of {fmt_bytes(limit)}"
+            + (f" ({hint})" if hint else "")
+            + f"; raise the limit with max_memory= (bytes, or a string like '16G') or the environment "
+              f"variable {ENV}=16G, or use fewer points")

@@ -21,9 +21,14 @@ Methods (``method=``):
     The paper's scheme (its appendix): ``n`` uniform nodes, second-order central
     differences, a second-order forward difference at the inlet, the outlet
     condition at the last node, residual g^3 (g + 4 bb) Dp + 12 (g + bb),
-    Newton-Raphson to ``tol`` on max|R|. Kept as the baseline.
+    Newton-Raphson to ``tol`` on max|R|. Kept as the baseline. Its error
+    estimate is the linearised effect of the scheme's truncation error,
+    e = -J^-1 (A tau), tau = (h^2/6) p^(3) (-(h^2/3) p^(3) at the inlet), p^(3)
+    from second differences of the computed p' (one more banded solve).
 ``"ivp"``
     scipy.integrate.solve_ivp (DOP853) from outlet to inlet; an independent check.
+    Its error estimate is the difference from a second integration at ten times
+    the tolerance (measured on the closed forms: 0.5 to 30 times the true error).
 ``"auto"``
     ``"hermite-simpson"`` on the output grid with its Richardson error control,
     for every kind of input: measured with ``python -m ehd_reduced bench``, it
@@ -32,7 +37,15 @@ Methods (``method=``):
     to converge (a front too steep for the grid), ``"ivp"`` is tried and the
     message says so.
 
-The result is a frozen :class:`ForwardResult`.
+The result is a frozen :class:`ForwardResult`; a solve that fails raises (see
+:func:`solve`), so a result is always a converged solution with a finite error
+estimate.
+
+Ranges (checked before solving): kappa in [1e-12, 1e12]; b/H in [0, 1e12];
+gamma, phi0 > 0 with the estimated largest gap (g_out^4 + 96 (phi0/gamma)
+max(xi) / kappa)^(1/4), g_out = 1 + (phi0/gamma) xi(1/kappa) p0_bar, at most
+1e12 (so that g^3 (g + 4 bb) stays far from overflow). Memory: see
+:mod:`ehd_reduced.memory` (``max_memory=``, ``EHD_REDUCED_MAX_MEMORY``).
 """
 from __future__ import annotations
 
@@ -47,9 +60,9 @@ from scipy.linalg import solve_banded
 
 from . import _cheb as cheb
 from . import _validate as v
-from . import model
+from . import memory, model
 from ._coef import Coefficient, coefficient
-from .errors import ChannelClosedError, ConvergenceError
+from .errors import ChannelClosedError, ConvergenceError, MemoryLimitError
 
 METHODS = ("auto", "chebyshev", "hermite-simpson", "fd-newton", "ivp")
 _G_CLOSED = 1e-9  # gap below which the channel counts as closed
@@ -64,9 +77,10 @@ class ForwardResult:
     = 1 - phi0 h / gamma, ``shear_bottom`` = dv_x/dy at y = 0, ``xi``,
     ``b_over_H``. Scalars: the dimensionless groups, ``pressure_drop``
     p(-1/kappa) - p(1/kappa). Diagnostics: ``method`` (the one that produced
-    the answer), ``success``, ``status`` (0 converged), ``message``,
-    ``n_nodes`` (collocation nodes used), ``newton_iterations``,
-    ``error_estimate`` (estimated max abs error in p), ``wall_time_s``.
+    the answer), ``message``, ``n_nodes`` (collocation nodes used),
+    ``newton_iterations``, ``error_estimate`` (estimated max abs error in p,
+    finite, at least one rounding unit of max |p|), ``wall_time_s``. There is
+    no success flag: a solve that fails raises instead of returning.
     """
 
     x: np.ndarray
@@ -82,8 +96,6 @@ class ForwardResult:
     phi0: float
     p0_bar: float
     method: str
-    success: bool
-    status: int
     message: str
     n_nodes: int
     newton_iterations: int
@@ -109,7 +121,7 @@ class ForwardResult:
 
 
 def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="auto",
-          interp="pchip", rtol=1e-11, **options) -> ForwardResult:
+          interp="pchip", rtol=1e-11, max_memory=None, **options) -> ForwardResult:
     """Solve the forward problem for the pressure p(x).
 
     Parameters
@@ -117,9 +129,14 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
     xi : number, callable of x, or samples on ``x``
         Layer thickness over its maximum, Delta / max Delta; > 0.
     b_over_H : number, callable of x, or samples on ``x``
-        Navier slip length over the channel height, b / H; >= 0 (0 = no slip).
-    gamma, kappa, phi0 : float
-        H / L, x_c / L and the deflection scale (all > 0).
+        Navier slip length over the channel height, b / H; in [0, 1e12] (0 = no
+        slip; 1e12 is perfect slip to double precision).
+    gamma, phi0 : float
+        H / L and the deflection scale (> 0); with ``p0_bar``, ``xi`` and
+        ``kappa`` they must keep the estimated largest gap below 1e12 (see the
+        module docstring).
+    kappa : float
+        x_c / L, in [1e-12, 1e12].
     p0_bar : float
         Dimensionless outlet pressure (may be negative: suction).
     x : array, optional
@@ -133,6 +150,12 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
         How samples are interpolated: ``"pchip"`` or ``"linear"``.
     rtol : float
         Target error relative to max |p| (auto, chebyshev, hermite-simpson, ivp).
+    max_memory : int, float or str, optional
+        Memory limit in bytes (or ``"16G"``, ``"inf"``); default from the
+        environment variable ``EHD_REDUCED_MAX_MEMORY``, else half the RAM. The
+        solve's estimated peak memory (:func:`ehd_reduced.memory.estimate_solve`)
+        is checked against it before allocating, and again before each
+        refinement of hermite-simpson.
     **options
         chebyshev: ``n`` (fixed size, no adaptivity), ``n_max`` (default 513),
         ``breakpoints``; auto and hermite-simpson (on the output grid x):
@@ -148,6 +171,9 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
     ------
     ValueError
         A parameter out of range (the message names it and the range).
+    MemoryLimitError
+        The estimated memory is above the limit (a MemoryError and a ValueError;
+        the message gives the estimate, the limit and how to raise it).
     ChannelClosedError
         The gap reaches zero: the layer closes the channel (says where).
     ConvergenceError
@@ -155,47 +181,69 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
     """
     t0 = time.perf_counter()
     gamma = v.positive("gamma", gamma)
-    kappa = v.positive("kappa", kappa)
+    kappa = v.kappa(kappa)
     phi0 = v.positive("phi0", phi0)
     p0_bar = v.finite("p0_bar", p0_bar)
     rtol = v.in_range("rtol", rtol, 1e-15, 1e-2)
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}; got {method!r}")
+    chosen = "hermite-simpson" if method == "auto" else method
+    runners = {"chebyshev": _solve_chebyshev, "hermite-simpson": _solve_hs,
+               "fd-newton": _solve_fd, "ivp": _solve_ivp}
+    _check_options(method, chosen, runners[chosen], options)
     lo, hi = -1.0 / kappa, 1.0 / kappa
     sampled = any(np.ndim(c) > 0 and not callable(c) for c in (xi, b_over_H))
     if x is None:
         if sampled:
             raise ValueError("x is required when xi or b_over_H are given as samples")
-        xg = np.linspace(lo, hi, 1001)
+        n_out = 1001
     else:
-        xg = v.grid("x", x, lo=lo, hi=hi)
+        n_out = int(np.size(x))
+    lim = memory.check(f"solve(method={method!r}) on {n_out} points",
+                       memory.estimate_solve(n_out, chosen, **options), max_memory)
+    xg = np.linspace(lo, hi, 1001) if x is None else v.grid("x", x, lo=lo, hi=hi)
     xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
-    bb_c = coefficient("b_over_H", b_over_H, lo=lo, hi=hi, x=xg, interp=interp, allow_zero=True)
+    bb_c = coefficient("b_over_H", b_over_H, lo=lo, hi=hi, x=xg, interp=interp, allow_zero=True,
+                       upper=v.SLIP_MAX)
     a = phi0 / gamma
-    g_out = 1.0 + a * float(xi_c(np.array([hi]))[0]) * p0_bar
+    xi_out = float(xi_c(np.array([hi]))[0])
+    g_out = 1.0 + a * xi_out * p0_bar
     if g_out <= _G_CLOSED:
         raise ChannelClosedError(hi, f"at the outlet 1 + a xi p0_bar = {g_out:.3g} with p0_bar = {p0_bar:g}")
-    prob = _Problem(lo, hi, a, p0_bar, xi_c, bb_c, rtol)
+    _check_gap_range(a, xi_c, xg, xi_out, g_out, kappa, phi0, gamma, p0_bar)
+    prob = _Problem(lo, hi, a, p0_bar, xi_c, bb_c, rtol, lim)
 
-    chosen = method
-    if method == "auto":
-        chosen = "hermite-simpson"
-    runners = {"chebyshev": _solve_chebyshev, "hermite-simpson": _solve_hs,
-               "fd-newton": _solve_fd, "ivp": _solve_ivp}
-    _check_options(method, chosen, runners[chosen], options)
     try:
-        sol = runners[chosen](prob, xg, **options) if chosen == "hermite-simpson" else runners[chosen](prob, **options)
+        sol = runners[chosen](prob, xg, **options) if chosen in ("hermite-simpson", "ivp") else \
+            runners[chosen](prob, **options)
     except _NotConverged as exc:
         if method != "auto":
+            if isinstance(exc, _TooBig):
+                raise exc.error from None
             _raise_failure(prob, chosen, exc)
         first = f"{chosen}: {exc}"
         try:
-            sol = _solve_ivp(prob)
+            sol = _solve_ivp(prob, xg)
             chosen = "ivp"
             sol.message = f"{first}; fell back to ivp: {sol.message}"
         except _NotConverged as exc2:
             _raise_failure(prob, "ivp", exc2, first)
     return _result(prob, xg, sol, chosen, gamma, kappa, phi0, time.perf_counter() - t0)
+
+
+def _check_gap_range(a, xi_c, xg, xi_out, g_out, kappa, phi0, gamma, p0_bar):
+    """Refuse parameters whose gap leaves double precision's comfortable range: the
+    estimate is the uniform layer's closed form with the thickest xi, no slip."""
+    xi_max = max(float(np.max(xi_c(xg))), xi_out)
+    with np.errstate(over="ignore"):
+        g_est = (max(g_out, 1.0) ** 4 + 96.0 * a * xi_max / kappa) ** 0.25 if g_out <= v.GAP_MAX else g_out
+    if not g_est <= v.GAP_MAX:
+        culprit = ("p0_bar (the outlet gap 1 + (phi0/gamma) xi p0_bar)" if g_out > v.GAP_MAX else
+                   "kappa (the channel length 2/kappa)")
+        raise ValueError(
+            f"phi0/gamma = {a:.3g} (phi0 = {phi0!r}, gamma = {gamma!r}) with p0_bar = {p0_bar!r}, kappa = {kappa!r} "
+            f"and xi up to {xi_max:.3g} give a gap of about {g_est:.3g}: the gap must stay below {v.GAP_MAX:g} "
+            f"(estimate (g_out^4 + 96 (phi0/gamma) max xi / kappa)^(1/4)); the largest contribution is {culprit}")
 
 
 def _check_options(method, chosen, runner, options):
@@ -216,6 +264,7 @@ class _Problem:
     xi: Coefficient
     bb: Coefficient
     rtol: float
+    mem_limit: float = np.inf
 
     def f(self, x, p, XI=None, BB=None):
         XI = self.xi(x) if XI is None else XI
@@ -240,6 +289,14 @@ class _NotConverged(Exception):
     def __init__(self, msg, x=None):
         super().__init__(msg)
         self.x = x
+
+
+class _TooBig(_NotConverged):
+    """A refinement that would exceed the memory limit (auto falls back to ivp)."""
+
+    def __init__(self, error: MemoryLimitError):
+        super().__init__(str(error))
+        self.error = error
 
 
 def _raise_failure(prob, method, exc, earlier=""):
@@ -493,8 +550,10 @@ def _solve_hs(prob, xg, refine=None, max_points=4_000_000):
         r = v.integer("refine", refine, 1)
         X = _subdivide(xg, r)
         p = nested(X)
-        est = np.nan
-        msg = f"converged on {X.size} points (refine = {r}, no error estimate)"
+        # Richardson estimate against every other node (one more solve, started from p)
+        idx = _coarsen(X)
+        est = float(np.abs(p[idx] - run(X[idx], p[idx].copy())).max()) / 15.0 if X.size >= 5 else 0.0
+        msg = f"converged on {X.size} points (refine = {r}, no error control), Richardson error estimate {est:.2e}"
     else:
         if xg.size >= 5:
             Xc = xg[_coarsen(xg)]
@@ -508,11 +567,24 @@ def _solve_hs(prob, xg, refine=None, max_points=4_000_000):
             p = run(X, hermite(Xc, pc)(X))
         while True:
             est = float(np.abs(p[_coarsen(X)] - pc).max()) / 15.0 if Xc.size != X.size else np.inf
-            if est <= prob.rtol * max(1.0, np.abs(p).max()):
+            goal = prob.rtol * max(1.0, np.abs(p).max())
+            if est <= goal:
                 break
-            if 2 * r * (xg.size - 1) + 1 > max_points:
+            n_next = 2 * r * (xg.size - 1) + 1
+            if n_next > max_points:
                 raise _NotConverged(f"error estimate {est:.2e} above tolerance on the largest grid "
                                     f"({X.size} points; max_points = {max_points})", None)
+            # at fourth order each doubling divides the error by 16 at best: if even that cannot
+            # reach the goal within max_points, stop now instead of refining in vain
+            doublings = int(np.ceil(np.log(est / goal) / np.log(16.0))) if np.isfinite(est) else 0
+            if doublings > 1 and r * 2 ** doublings * (xg.size - 1) + 1 > max_points:
+                raise _NotConverged(f"error estimate {est:.2e} on {X.size} points would need about {doublings} more "
+                                    f"doublings at fourth order, beyond max_points = {max_points}", None)
+            need = memory.estimate_solve(xg.size, "hermite-simpson", refine=2 * r)
+            if need > prob.mem_limit:
+                raise _TooBig(MemoryLimitError(
+                    f"hermite-simpson refining to {n_next} points (error estimate {est:.2e} above tolerance on "
+                    f"{X.size} points)", need, prob.mem_limit))
             Xc, pc = X, p
             r *= 2
             X = _subdivide(xg, r)
@@ -524,6 +596,57 @@ def _solve_hs(prob, xg, refine=None, max_points=4_000_000):
 
 
 # ------------------------------------------------------------- FD-Newton
+def _fd_residual(prob, p, XI, BB, hstep):
+    """The paper's residual R = A Dp + 12 (g + bb), A = g^3 (g + 4 bb), and its banded Jacobian."""
+    n, a = p.size, prob.a
+    g = model.gap(p, XI, a)
+    Dp = np.empty(n)
+    Dp[0] = (-3.0 * p[0] + 4.0 * p[1] - p[2]) / (2.0 * hstep)
+    Dp[1:-1] = (p[2:] - p[:-2]) / (2.0 * hstep)
+    Dp[-1] = 0.0
+    A = g**3 * (g + 4.0 * BB)
+    R = A * Dp + 12.0 * (g + BB)
+    R[-1] = p[-1] - prob.p0_bar
+    return g, Dp, A, R
+
+
+def _fd_jacobian(prob, g, Dp, A, XI, BB, hstep):
+    a, n = prob.a, g.size
+    dA = (4.0 * g**3 + 12.0 * BB * g**2) * a * XI
+    diag = dA * Dp + 12.0 * a * XI
+    # banded storage, (l, u) = (1, 2): ab[u + i - j, j] = J[i, j]
+    ab = np.zeros((4, n))
+    ab[2, :] = diag
+    ab[2, 0] += A[0] * (-3.0 / (2.0 * hstep))
+    ab[1, 1] = A[0] * (4.0 / (2.0 * hstep))  # J[0, 1]
+    ab[0, 2] = A[0] * (-1.0 / (2.0 * hstep))  # J[0, 2]
+    ab[1, 2:] = A[1:-1] / (2.0 * hstep)  # J[i, i+1], i = 1..n-2
+    ab[3, :-2] = -A[1:-1] / (2.0 * hstep)  # J[i, i-1], i = 1..n-2
+    ab[2, -1] = 1.0
+    ab[3, -2] = 0.0
+    return ab
+
+
+def _fd_error_estimate(prob, p, XI, BB, hstep):
+    """Linearised global error of the scheme from its truncation error.
+
+    The central difference is p' + (h^2/6) p^(3) + O(h^4), the inlet's one-sided one
+    p' - (h^2/3) p^(3) + O(h^3); so the exact solution leaves the residual A tau, and
+    the discrete solution differs from it by e = -J^-1 (A tau). p^(3) = (p')'' is
+    taken from second differences of the computed p' = f(x, p)."""
+    g, Dp, A, _ = _fd_residual(prob, p, XI, BB, hstep)
+    f = model.dpdx_of_gap(g, BB)
+    d3 = np.empty(p.size)
+    d3[1:-1] = (f[2:] - 2.0 * f[1:-1] + f[:-2]) / hstep**2
+    d3[0], d3[-1] = d3[1], d3[-2]
+    tau = hstep**2 / 6.0 * d3
+    tau[0] = -hstep**2 / 3.0 * d3[0]
+    rhs = A * tau
+    rhs[-1] = 0.0
+    e = solve_banded((1, 2), _fd_jacobian(prob, g, Dp, A, XI, BB, hstep), -rhs, check_finite=False)
+    return float(np.abs(e).max())
+
+
 def _solve_fd(prob, n=1001, tol=1e-10, max_iter=100):
     n = v.integer("n", n, 4)
     tol = v.positive("tol", tol)
@@ -533,29 +656,12 @@ def _solve_fd(prob, n=1001, tol=1e-10, max_iter=100):
     a = prob.a
     p = prob.guess(X)
     for it in range(1, max_iter + 1):
-        g = model.gap(p, XI, a)
-        Dp = np.empty(n)
-        Dp[0] = (-3.0 * p[0] + 4.0 * p[1] - p[2]) / (2.0 * hstep)
-        Dp[1:-1] = (p[2:] - p[:-2]) / (2.0 * hstep)
-        A = g**3 * (g + 4.0 * BB)
-        R = A * Dp + 12.0 * (g + BB)
-        R[-1] = p[-1] - prob.p0_bar
+        g, Dp, A, R = _fd_residual(prob, p, XI, BB, hstep)
         size = np.abs(R) / (np.abs(A * Dp) + 12.0 * np.abs(g + BB))
         size[-1] = abs(R[-1]) / max(1.0, abs(prob.p0_bar))
         if size.max() < tol:
             break
-        dA = (4.0 * g**3 + 12.0 * BB * g**2) * a * XI
-        diag = dA * Dp + 12.0 * a * XI
-        # banded storage, (l, u) = (1, 2): ab[u + i - j, j] = J[i, j]
-        ab = np.zeros((4, n))
-        ab[2, :] = diag
-        ab[2, 0] += A[0] * (-3.0 / (2.0 * hstep))
-        ab[1, 1] = A[0] * (4.0 / (2.0 * hstep))  # J[0, 1]
-        ab[0, 2] = A[0] * (-1.0 / (2.0 * hstep))  # J[0, 2]
-        ab[1, 2:] = A[1:-1] / (2.0 * hstep)  # J[i, i+1], i = 1..n-2
-        ab[3, :-2] = -A[1:-1] / (2.0 * hstep)  # J[i, i-1], i = 1..n-2
-        ab[2, -1] = 1.0
-        ab[3, -2] = 0.0
+        ab = _fd_jacobian(prob, g, Dp, A, XI, BB, hstep)
         dp = solve_banded((1, 2), ab, -R, check_finite=False)
         step = 1.0
         while not np.all(model.gap(p + step * dp, XI, a) > _G_CLOSED):
@@ -569,24 +675,35 @@ def _solve_fd(prob, n=1001, tol=1e-10, max_iter=100):
         raise _NotConverged(f"relative residual {size.max():.2e} > tol = {tol:g} after {max_iter} Newton iterations",
                             X[int(np.argmax(size))])
     f = prob.f(X, p)
-    return _Solution(CubicHermiteSpline(X, p, f), n, it - 1, np.nan,
-                     f"converged: relative residual {size.max():.2e} after {it - 1} Newton iterations on {n} nodes")
+    est = _fd_error_estimate(prob, p, XI, BB, hstep)
+    return _Solution(CubicHermiteSpline(X, p, f), n, it - 1, est,
+                     f"converged: relative residual {size.max():.2e} after {it - 1} Newton iterations on {n} nodes, "
+                     f"truncation error estimate {est:.2e}")
 
 
 # ------------------------------------------------------------------ IVP
-def _solve_ivp(prob, integrator="DOP853"):
-    tol = prob.rtol
-    s = _integrate_from_outlet(prob, method=integrator, rtol=tol, atol=tol * max(1.0, abs(prob.p0_bar)),
-                               dense_output=True)
-    if s.status == 1:
-        raise _NotConverged("gap reached zero", float(s.t_events[0][0]))
-    if not s.success:
-        raise _NotConverged(s.message, float(s.t[-1]))
+def _solve_ivp(prob, xg=None, integrator="DOP853"):
+    def run(tol):
+        s = _integrate_from_outlet(prob, method=integrator, rtol=tol, atol=tol * max(1.0, abs(prob.p0_bar)),
+                                   dense_output=True)
+        if s.status == 1:
+            raise _NotConverged("gap reached zero", float(s.t_events[0][0]))
+        if not s.success:
+            raise _NotConverged(s.message, float(s.t[-1]))
+        return s
+
+    s = run(prob.rtol)
+    # error estimate: the difference from a run at 10 x the tolerance (DOP853's global error
+    # grows with its tolerance; measured on the closed forms: 0.5 to 30 times the true error)
+    loose = run(min(10.0 * prob.rtol, 1e-1))
+    pts = s.t if xg is None else np.union1d(s.t, xg)
+    est = float(np.abs(s.sol(pts)[0] - loose.sol(pts)[0]).max())
 
     def p_at(x):
         x = np.asarray(x, dtype=float)
         return s.sol(x)[0]
-    return _Solution(p_at, s.t.size, 0, np.nan, f"{integrator}: {s.message} ({s.nfev} evaluations)")
+    return _Solution(p_at, s.t.size, 0, est, f"{integrator}: {s.message} ({s.nfev} evaluations; error estimate "
+                                              f"{est:.2e} from a run at 10 x rtol)")
 
 
 def _result(prob, xg, sol, method, gamma, kappa, phi0, wall):
@@ -601,9 +718,16 @@ def _result(prob, xg, sol, method, gamma, kappa, phi0, wall):
     dpdx = model.dpdx_of_gap(g, BB)
     arrays = dict(x=xg.copy(), p=p, dpdx=dpdx, h=-XI * p, gap=g, shear_bottom=model.bottom_shear(g, BB),
                   xi=XI, b_over_H=BB)
-    for arr in arrays.values():
+    for name, arr in arrays.items():
+        if not np.all(np.isfinite(arr)):
+            i = int(np.flatnonzero(~np.isfinite(arr))[0])
+            raise ConvergenceError(f"{method} produced a non-finite {name} at x = {xg[i]:.6g}")
         arr.setflags(write=False)
+    # no estimate is below the rounding of p itself
+    est = max(float(sol.error_estimate), np.finfo(float).eps * float(np.abs(p).max()))
+    if not np.isfinite(est):
+        raise ConvergenceError(f"{method} produced a non-finite error estimate ({sol.error_estimate!r})")
     return ForwardResult(**arrays, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=prob.p0_bar, method=method,
-                         success=True, status=0, message=sol.message, n_nodes=sol.n_nodes,
-                         newton_iterations=sol.iterations, error_estimate=float(sol.error_estimate),
+                         message=sol.message, n_nodes=sol.n_nodes,
+                         newton_iterations=sol.iterations, error_estimate=est,
                          wall_time_s=wall, pressure_at=sol.p_at, xi_at=prob.xi, b_over_H_at=prob.bb)

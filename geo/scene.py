@@ -234,10 +234,20 @@ class Scene:
 
     # -- the design
     def design(self):
-        """The ehd_reduced CaseResult of this case and system (inverse B; cached)."""
+        """The ehd_reduced CaseResult of this case and system (inverse B; cached).
+
+        A custom ``target`` or ``slip`` that cannot be met or used (an infeasible
+        target: InfeasibleTargetError; a value that is not finite or out of range:
+        ValueError) raises the same exception with a message that starts with the
+        scene file and names the key, e.g. ``scenes/x.toml: [case] target: ...``."""
         c = self.case
-        return _design(c.name, c.system, None if c.target is None else c.target.text,
-                       None if c.slip is None else c.slip.text)
+        try:
+            return _design(c.name, c.system, None if c.target is None else c.target.text,
+                           None if c.slip is None else c.slip.text)
+        except ValueError as exc:
+            key = _design_key(c, str(exc))
+            exc.args = (f"{self.source}: [case] {key}: {exc}",) + exc.args[1:]
+            raise
 
     @property
     def kappa(self) -> float:
@@ -304,18 +314,34 @@ def _design(name, system_name, target_text, slip_text):
         return base
     target = Formula(target_text) if target_text is not None else _cases.TARGETS.get(name)
     if target is None:
-        raise ValueError(f"case {name!r} is a forward case without an inverse-B target; give [case] target")
+        raise ValueError(f"is missing: case {name!r} is a forward case without an inverse-B target, so a custom "
+                         f"slip needs a custom target gap too")
     slip = Formula(slip_text) if slip_text is not None else base.b_over_H_at
     d = _system(system_name).dimensionless()
+    # an infeasible target raises InfeasibleTargetError (where, by how much, which step, why);
+    # Scene.design() puts the file and the key in front
     des = _inverse_b(target, slip, gamma=d.gamma, kappa=_cases.KAPPA, phi0=d.phi0, beta=d.beta, x=base.x)
     custom = [k for k, t in (("target", target_text), ("slip", slip_text)) if t is not None]
     steps = tuple(base.steps) + (f"inverse B again with the scene's custom {' and '.join(custom)}",)
+    # the case's own slip keeps its inverse-C regularisation (and the miss the case accepts)
+    keep = (lambda items: tuple(i for i in items if i.startswith("inverse C"))) if slip_text is None else \
+        (lambda items: ())
     f = des.forward
     return _cases.CaseResult(name=name, title=f"{base.title} (custom {' and '.join(custom)})", system=system_name,
                              steps=steps, x=f.x, xi=f.xi, b_over_H=f.b_over_H, gap=f.gap, gap_target=des.gap_target,
                              gamma=f.gamma, kappa=f.kappa, beta=des.beta, phi0=f.phi0, p0_bar=f.p0_bar,
-                             regularisation=tuple(des.regularisation), forward=f, xi_at=des.xi_at,
-                             b_over_H_at=des.b_over_H_at)
+                             regularisation=keep(base.regularisation) + tuple(des.regularisation), forward=f,
+                             xi_at=des.xi_at, b_over_H_at=des.b_over_H_at,
+                             accepted=keep(base.accepted) + tuple(des.accepted))
+
+
+def _design_key(case, msg: str) -> str:
+    """The [case] key that a design error is about."""
+    if msg.startswith("b_over_H"):
+        return "slip"
+    if case.target is not None or msg.startswith("is missing"):
+        return "target"
+    return "slip"
 
 
 # ------------------------------------------------------------------ parsing

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ehd_reduced import cases
+from ehd_reduced import InfeasibleTargetError, cases, inverse_c, solve
 
 # The captions print 1-3 significant figures. Ours must round to the printed value, except
 # where noted: fig6a's phi0 comes out 2.58e-5 against a printed 2.60e-5 (0.9 %), with its
@@ -74,3 +74,43 @@ def test_pressure_drop_curves():
 def test_unknown_case():
     with pytest.raises(ValueError, match="case must be one of"):
         cases.run("fig10")
+
+
+# Which regularisation steps fire in each paper case (Table I and II alike), and whether they
+# change what the case achieves: "scale" (max xi = 1, beta and phi0 rescaled) is exact, the
+# inverse-C "cap" (slip at most 10 H) changes the bottom shear, which figure 6 accepts.
+STEPS = {"fig2a": (), "fig2b": ("scale",), "fig3a": (), "fig3b": ("scale",), "fig4a": (), "fig4b": (),
+         "fig5a": (), "fig5b": ("scale",), "fig6a": ("inverse C cap", "scale"), "fig6b": ("inverse C cap",)}
+
+
+@pytest.mark.parametrize("system", ["table1", "table2"])
+@pytest.mark.parametrize("name", cases.NAMES)
+def test_regularisation_steps_of_each_case(name, system):
+    r = cases.run(name, system)
+    assert tuple(s.split(":")[0] for s in r.regularisation) == STEPS[name]
+    if "inverse C cap" in STEPS[name]:
+        assert len(r.accepted) == 1 and r.accepted[0].startswith("inverse C cap: bottom shear misses its target")
+    else:
+        assert r.accepted == ()
+
+
+def test_scale_step_leaves_the_gap_unchanged():
+    # the layer enters the model only through a xi = (phi0/gamma) xi: xi times s with phi0 over s is
+    # the same channel (checked here by a forward solve, independently of inverse B)
+    r = cases.run("fig3b")
+    s = 2.89523
+    f = solve(lambda z: s * r.xi_at(z), 0.0, gamma=r.gamma, kappa=r.kappa, phi0=r.phi0 / s, p0_bar=r.p0_bar,
+              x=r.x)
+    np.testing.assert_allclose(f.gap, r.gap, rtol=1e-11)
+
+
+def test_fig6_slip_cap_is_an_explicit_choice():
+    # without accept=("cap",) the capped slip, whose shear misses 0.12 by up to 16 %, is refused
+    with pytest.raises(InfeasibleTargetError, match=r"bottom shear missed by 0.019\d+ \(0.159 relative\) at x = 5 "
+                                                      r".*the cap step made it miss"):
+        inverse_c(cases.SHEAR_TARGET, cases.TARGETS["fig6a"], kappa=cases.KAPPA)
+    r = cases.run("fig6a")
+    # the accepted miss is what the capped slip gives: shear 6/(g (g + 4 bb)) against 0.12
+    g, bb = r.gap, r.b_over_H
+    miss = np.max(np.abs(6 / (g * (g + 4 * bb)) / cases.SHEAR_TARGET - 1))
+    assert f"({miss:.3g} relative)" in r.accepted[0]

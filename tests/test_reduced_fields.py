@@ -37,17 +37,31 @@ def test_continuity(res):
 
 
 def test_bottom_shear_and_centreline(res):
+    # the wall shear against differentiating the velocity profile across the gap (not the same
+    # formula twice): one-sided fourth-order difference of v_x at y = 0 (v_x is a parabola in y)
+    f = flow_field(res, nx=201, ny=4001)
+    dy = f["Y"][1] - f["Y"][0]
+    v = f["vx"]
+    dvdy = (-25 * v[0] + 48 * v[1] - 36 * v[2] + 16 * v[3] - 3 * v[4]) / (12 * dy)
+    np.testing.assert_allclose(centreline(res, x=f["X"][0])["shear_bottom"], dvdy, rtol=1e-8)
+    np.testing.assert_allclose(res.shear_bottom[::5], dvdy, rtol=1e-8)
     c = centreline(res)
-    np.testing.assert_allclose(c["shear_bottom"], res.shear_bottom)
     g = res.gap
     # centre-line velocity bounded by the no-slip maximum 1.5/g and the plug limit 1/g
     assert np.all(c["vx"] > 0.99 / g) and np.all(c["vx"] <= 1.5 / g + 1e-12)
 
 
 def test_solid_displacement_ratio(res):
-    s = solid_field(res, beta=0.05, nx=11, neta=5)
+    beta = 0.05
+    s = solid_field(res, beta=beta, nx=11, neta=5)
     np.testing.assert_allclose(s["ratio"][-1], 0.0)  # clamped at the platform
-    np.testing.assert_allclose(s["ratio"][0], res.phi0 / 0.05 * res.pressure_at(s["X"][0]))
+    # kinematics: the interface moves up by exactly the gap's change. u_ybar*/Delta* at eta = 0
+    # times Delta* = beta L xi is the displacement (m); the gap changes by (g - 1) H = (g - 1) gamma L
+    x = s["X"][0]
+    moved = s["ratio"][0] * beta * res.xi_at(x)  # in units of L
+    np.testing.assert_allclose(moved, (res.gap_at(x) - 1) * res.gamma, rtol=1e-10)
+    # and linearly in between (a uniform strain through the thickness)
+    np.testing.assert_allclose(s["ratio"][2], 0.5 * s["ratio"][0], rtol=1e-12)
 
 
 def test_rigid_uniform_centreline_velocity_is_poiseuille():

@@ -1,6 +1,8 @@
-"""Forward solver: closed forms, convergence orders, agreement between methods."""
+"""Forward solver: closed forms, convergence orders, agreement between methods, error
+estimates, parameter ranges."""
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from ehd_reduced import ChannelClosedError, ConvergenceError, model, solve
 
@@ -18,7 +20,8 @@ def test_rigid_limit_gives_poiseuille_drop():
     # a -> 0: p' = -12 exactly, the drop over the length 2/kappa is 24/kappa
     r = solve(1.0, 0.0, gamma=GAMMA, kappa=KAPPA, phi0=1e-20, p0_bar=0.0)
     assert r.pressure_drop == pytest.approx(24.0 / KAPPA, rel=1e-9)
-    np.testing.assert_allclose(r.dpdx, -12.0, rtol=1e-9)
+    # the pressure itself is linear: p = 12 (1/kappa - x)
+    np.testing.assert_allclose(r.p, 12.0 * (X_OUT - r.x), rtol=1e-9, atol=1e-9)
 
 
 def test_rigid_limit_with_uniform_slip():
@@ -35,7 +38,7 @@ def test_uniform_layer_closed_form(method, p0_bar):
     r = solve(1.0, 0.0, gamma=GAMMA, kappa=KAPPA, phi0=PHI0, p0_bar=p0_bar, method=method)
     exact = model.uniform_noslip_pressure(r.x, a=A, p0_bar=p0_bar, x_out=X_OUT)
     assert rel_err(r.p, exact) < 1e-10
-    assert r.success and r.status == 0
+    assert np.isfinite(r.error_estimate) and r.error_estimate > 0
 
 
 @pytest.mark.parametrize("method", ["auto", "chebyshev", "ivp"])
@@ -115,18 +118,40 @@ def test_auto_error_estimate_is_honest():
         assert err / np.abs(ref.p).max() <= 10 * rtol
 
 
-def test_result_is_frozen_and_consistent():
+def _independent_pressure(xi, bb, a, p0, x):
+    """The paper's ODE written out here and integrated by scipy alone (no ehd_reduced code):
+    p' = -12 (g + bb) / (g^3 (g + 4 bb)), g = 1 + a xi p, p(1/kappa) = p0."""
+    def f(z, p):
+        g = 1 + a * xi(z) * p[0]
+        return [-12 * (g + bb(z)) / (g**3 * (g + 4 * bb(z)))]
+    s = solve_ivp(f, (x[-1], x[0]), [p0], method="Radau", rtol=1e-12, atol=1e-12, dense_output=True)
+    return s.sol(x)[0]
+
+
+def test_result_is_frozen_and_its_fields_match_independent_physics():
     r = solve(_xi_smooth, _b_smooth, gamma=GAMMA, kappa=KAPPA, phi0=PHI0, p0_bar=35.0)
     with pytest.raises(ValueError):
         r.p[0] = 1.0
-    np.testing.assert_allclose(r.h, -r.xi * r.p)
-    np.testing.assert_allclose(r.gap, 1 - PHI0 * r.h / GAMMA)
-    np.testing.assert_allclose(r.shear_bottom, 6 / (r.gap * (r.gap + 4 * r.b_over_H)))
-    # the ODE holds at the nodes: g^3 (g + 4 bb) p' + 12 (g + bb) = 0
+    p = _independent_pressure(_xi_smooth, _b_smooth, A, 35.0, r.x)
+    assert rel_err(r.p, p) < 1e-9
+    # the layer's deflection and the gap (units: phi0 L downward, H): Winkler h = -xi p
+    np.testing.assert_allclose(r.h, -_xi_smooth(r.x) * p, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(r.gap, 1 + A * _xi_smooth(r.x) * p, rtol=1e-10)
+    # dp/dx against differentiating the independent p (fourth-order differences, fine grid)
+    xf = np.linspace(-X_OUT, X_OUT, 4001)
+    pf = _independent_pressure(_xi_smooth, _b_smooth, A, 35.0, xf)
+    hstep = xf[1] - xf[0]
+    d = (-pf[4:] + 8 * pf[3:-1] - 8 * pf[1:-3] + pf[:-4]) / (12 * hstep)
+    np.testing.assert_allclose(np.interp(r.x[2:-2], xf[2:-2], d), r.dpdx[2:-2], rtol=1e-6, atol=1e-6)
+    # the bottom shear from the velocity profile's own conditions, solved as a linear system at
+    # each x: v = A2 y^2 + B y + C with A2 = p'/2 (momentum), v(g) = 0 (no slip at the layer),
+    # C = bb B (Navier slip), and unit flux int_0^g v dy = 1; the shear at the wall is B
     g, bb = r.gap, r.b_over_H
-    np.testing.assert_allclose(g**3 * (g + 4 * bb) * r.dpdx + 12 * (g + bb), 0.0, atol=1e-10)
-    # dpdx agrees with differentiating p
-    np.testing.assert_allclose(np.gradient(r.p, r.x, edge_order=2), r.dpdx, rtol=1e-4, atol=1e-4)
+    for i in range(0, r.x.size, 50):
+        M = np.array([[g[i] ** 2, g[i], 1.0], [g[i] ** 3 / 3, g[i] ** 2 / 2, g[i]], [0.0, -bb[i], 1.0]])
+        A2, B, C = np.linalg.solve(M, [0.0, 1.0, 0.0])
+        assert r.shear_bottom[i] == pytest.approx(B, rel=1e-10)
+        assert r.dpdx[i] == pytest.approx(2 * A2, rel=1e-10)  # the flux fixes p' too
     assert r.p[-1] == pytest.approx(35.0, abs=1e-12)
 
 
@@ -236,3 +261,33 @@ def test_huge_slip():
 def test_convergence_failure_is_an_error_not_garbage():
     with pytest.raises(ConvergenceError, match="fd-newton did not converge near x = "):
         solve(_xi_smooth, 0.0, gamma=GAMMA, kappa=KAPPA, phi0=PHI0, p0_bar=35.0, method="fd-newton", max_iter=1)
+
+
+# ------------------------------------------------------------- error estimates
+@pytest.mark.parametrize("method, opts", [
+    ("fd-newton", dict(n=101)), ("fd-newton", dict(n=1001)),
+    ("ivp", dict(rtol=1e-6)), ("ivp", dict(rtol=1e-9)),
+    ("hermite-simpson", dict(refine=1)),
+])
+def test_every_method_estimates_its_error(method, opts):
+    # the uniform layer with b = H has a closed form; each method's error estimate must be a real
+    # number of the size of its true error (fd-newton and ivp returned NaN, hermite-simpson with
+    # refine NaN too)
+    x = np.linspace(-X_OUT, X_OUT, 41 if method == "hermite-simpson" else 1001)
+    r = solve(1.0, 1.0, gamma=GAMMA, kappa=KAPPA, phi0=PHI0, p0_bar=35.0, x=x, method=method, **opts)
+    err = np.abs(r.p - model.uniform_slip_pressure(r.x, a=A, p0_bar=35.0, bb=1.0, x_out=X_OUT)).max()
+    assert np.isfinite(r.error_estimate)
+    assert 0.3 * err <= r.error_estimate <= 100 * err, (err, r.error_estimate)
+
+
+def test_tiny_kappa_solves_with_a_finite_error_estimate():
+    # kappa = 1e-12 returned error_estimate = nan: the default method cannot resolve the front
+    # near the outlet on 1001 points over a channel 2e12 long, falls back to ivp, and ivp had
+    # no estimate. Closed form: (1 + a p_in)^4 = (1 + a p0)^4 + 96 a / kappa.
+    kappa = 1e-12
+    r = solve(1.0, 0.0, gamma=GAMMA, kappa=kappa, phi0=PHI0, p0_bar=35.0)
+    assert r.method == "ivp" and "fell back to ivp" in r.message
+    p_in = (((1 + A * 35.0) ** 4 + 96 * A / kappa) ** 0.25 - 1) / A
+    assert r.p[0] == pytest.approx(p_in, rel=1e-9)
+    assert np.isfinite(r.error_estimate) and r.error_estimate <= 1e-9 * p_in
+    assert abs(r.p[0] - p_in) <= 10 * r.error_estimate

@@ -21,6 +21,14 @@ X = np.linspace(-5, 5, 11)
     (dict(method="rk45"), "method must be one of"),
     (dict(rtol=0.5), r"rtol must lie in \[1e-15, 0.01\]"),
     (dict(interp="cubic"), "interp must be one of"),
+    # ranges beyond finiteness: these returned NaN estimates, NaN pressure drops, or hung
+    (dict(kappa=1e-13), r"kappa must lie in \[1e-12, 1e\+12\]; got 1e-13"),
+    (dict(kappa=5e-324), r"kappa must lie in \[1e-12, 1e\+12\]"),
+    (dict(kappa=1e300), r"kappa must lie in \[1e-12, 1e\+12\]"),
+    (dict(gamma=1e-300), r"phi0/gamma = 2.85e\+294 .* gap of about .*: the gap must stay below 1e\+12"),
+    (dict(phi0=1e300), r"phi0/gamma = 5e\+303 .*the gap must stay below 1e\+12"),
+    (dict(p0_bar=1e300), r"p0_bar = 1e\+300, .*the gap must stay below 1e\+12.*largest contribution is p0_bar"),
+    (dict(max_memory="lots"), "max_memory must be a number of bytes or a size like '16G'"),
 ])
 def test_solve_scalar_arguments(change, match):
     with pytest.raises(ValueError, match=match):
@@ -32,6 +40,8 @@ def test_solve_scalar_arguments(change, match):
     (-0.5, 0.0, None, "xi must be > 0"),
     (math.nan, 0.0, None, "xi must be finite"),
     (1.0, -1.0, None, "b_over_H must be >= 0; got -1.0"),
+    (1.0, 1e13, None, r"b_over_H must be <= 1e\+12; got 10000000000000.0"),
+    (1.0, 1e308, None, r"b_over_H must be <= 1e\+12"),
     (lambda x: 1.0 - 0.3 * x, 0.0, None, "xi must be > 0; got .* at x = "),
     (1.0, lambda x: np.where(x > 4, np.nan, 0.0), None, "b_over_H must be finite; got nan at x = "),
     (np.ones(11), 0.0, None, "x is required"),
@@ -101,6 +111,14 @@ def test_inverse_arguments():
         inverse_c(0.0, g, kappa=0.2)
     with pytest.raises(ValueError, match="b_cap must be > 0"):
         inverse_a(g, 1.0, gamma=2e-4, kappa=0.2, phi0=2.8e-6, b_cap=0)
+    with pytest.raises(ValueError, match=r"kappa must lie in \[1e-12, 1e\+12\]"):
+        inverse_b(g, gamma=2e-4, kappa=1e-20, phi0=2.8e-6, beta=0.02)
+    with pytest.raises(ValueError, match=r"kappa must lie in \[1e-12, 1e\+12\]"):
+        inverse_c(1.0, g, kappa=1e20)
+    with pytest.raises(ValueError, match="accept must name steps of inverse B from"):
+        inverse_b(g, gamma=2e-4, kappa=0.2, phi0=2.8e-6, beta=0.02, accept=("cap",))
+    with pytest.raises(ValueError, match=r"tol must lie in \(0, 1\]"):
+        inverse_c(1.0, g, kappa=0.2, tol=0.0)
 
 
 def test_table_values():
