@@ -27,6 +27,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--thin-floor", type=float, help="override the mesh's thin-spot floor, in (0, 1) of max Delta")
     r.add_argument("--layer-ends", choices=LAYER_ENDS, help="override the layer's end faces")
     r.add_argument("--layer-sides", choices=LAYER_SIDES, help="override the layer's side faces (3D)")
+    r.add_argument("--fluid-model", choices=("navier-stokes", "stokes", "lubrication"),
+                   help="override the scene's [fluid] model")
+    r.add_argument("--layer-solver", choices=("direct", "iterative", "auto"),
+                   help="override the scene's [solver] layer_solver (direct: MUMPS LU; auto: by size)")
     r.add_argument("--memory-limit", type=float, metavar="GB",
                    help="refuse a level whose memory estimate exceeds GB (default: 90 %% of this machine's "
                         "memory, or EHD_MEMORY_LIMIT_GB)")
@@ -39,7 +43,8 @@ def _run(args) -> int:
     from .run import run
     ov = dict(fields=False if args.no_fields else None, png=False if args.no_png else None, nu=args.nu,
               flow_factor=args.flow_factor, thin_floor=args.thin_floor,
-              layer_ends=args.layer_ends, layer_sides=args.layer_sides)
+              layer_ends=args.layer_ends, layer_sides=args.layer_sides, fluid_model=args.fluid_model,
+              layer_solver=args.layer_solver)
     info = run(args.scene, args.out, level=args.level, overrides={k: v for k, v in ov.items() if v is not None},
                memory_limit_gb=args.memory_limit)
     return 0 if info["converged"] else 1

@@ -90,7 +90,10 @@ def physics_of(scene):
                    layer_sides=b.layer_sides or "free")
 
 
-OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor", "layer_ends", "layer_sides")
+OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor", "layer_ends", "layer_sides", "fluid_model",
+             "layer_solver")
+FLUID_MODELS = ("navier-stokes", "stokes", "lubrication")
+LAYER_SOLVERS = ("direct", "iterative", "auto")
 
 
 def _finite(name, value, lo, hi, lo_open=False, hi_open=False):
@@ -128,6 +131,10 @@ def _apply_overrides(scene, overrides):
             raise ValueError(f"--layer-sides applies to 3D scenes only; {scene.source} is 2D")
         if o["layer_sides"] not in LAYER_SIDES:
             raise ValueError(f"--layer-sides must be one of {', '.join(LAYER_SIDES)}; got {o['layer_sides']!r}")
+    if o.get("fluid_model") is not None and o["fluid_model"] not in FLUID_MODELS:
+        raise ValueError(f"--fluid-model must be one of {', '.join(FLUID_MODELS)}; got {o['fluid_model']!r}")
+    if o.get("layer_solver") is not None and o["layer_solver"] not in LAYER_SOLVERS:
+        raise ValueError(f"--layer-solver must be one of {', '.join(LAYER_SOLVERS)}; got {o['layer_solver']!r}")
     out = {k: o[k] for k in ("fields", "png") if o.get(k) is not None}
     if out:
         scene = dataclasses.replace(scene, output=dataclasses.replace(scene.output, **out))
