@@ -16,8 +16,9 @@ FROM ${BASE} AS env
 
 # Open MPI 5 as root over shared memory (docker/in-env sets the same, and
 # also PYTHONPATH, HOME, MPLCONFIGDIR and an Xvfb display for pyvista).
-# These settings come before the package layer: with podman's vfs storage
-# every step after it copies the whole 3 GB file system.
+# The settings come first, so that the checkout's COPY is the only step
+# after the 3 GB package layer (podman's vfs storage copies the whole file
+# system for each step).
 ENV OMPI_ALLOW_RUN_AS_ROOT=1 \
     OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 \
     OMPI_MCA_btl=self,sm \
