@@ -86,8 +86,8 @@ def physics_of(scene):
     b = scene.boundary
     return Physics(L=L, H=H, mu=scene.mu, rho=scene.rho, E=scene.E, nu=scene.nu, p0=scene.p0, flux=flux, W=W,
                    symmetric=bool(scene.symmetry) if scene.dimension == 3 else False, slip=slip,
-                   inertia=scene.solver.inertia, layer_ends=b.layer_ends,
-                   layer_sides=b.layer_sides or "free")
+                   inertia=scene.fluid.inertia, fluid_model=scene.fluid.model, layer_ends=b.layer_ends,
+                   layer_sides=b.layer_sides or "free", layer_rtol=scene.solver.layer_rtol)
 
 
 OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor", "layer_ends", "layer_sides", "fluid_model",
@@ -140,6 +140,10 @@ def _apply_overrides(scene, overrides):
         scene = dataclasses.replace(scene, output=dataclasses.replace(scene.output, **out))
     if o.get("thin_floor") is not None:
         scene = dataclasses.replace(scene, mesh=dataclasses.replace(scene.mesh, thin_floor=float(o["thin_floor"])))
+    if o.get("fluid_model") is not None:
+        scene = dataclasses.replace(scene, fluid=dataclasses.replace(scene.fluid, model=o["fluid_model"]))
+    if o.get("layer_solver") is not None:
+        scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, layer_solver=o["layer_solver"]))
     return scene, o
 
 
@@ -258,7 +262,9 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
     times["mesh_s"] = time.perf_counter() - t0
     if abs(geom.length_scale - units.MM) > 1e-15:
         raise RuntimeError(f"ehd3d works in mm; the mesh's unit is {geom.unit!r}")
+    from geo.resources import layer_solver_for
     phys = physics_of(scene)
+    phys.layer_solver = layer_solver_for(scene, level)  # "auto" resolved by the level's size
     if ov.get("nu") is not None:
         phys.nu = float(ov["nu"])
     if ov.get("flow_factor") is not None:
@@ -268,7 +274,7 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
             setattr(phys, key, ov[key])
     log(f"ehd3d: {Path(scene_path).name} level {level}: {scene.dimension}D, ranks {comm.size}, "
         f"p0 = {phys.p0:.6g} Pa, flux = {phys.flux:.6g} mm^{scene.dimension}/s, "
-        f"memory estimate {est_mb / 1024:.2g} GB")
+        f"fluid {phys.fluid_model}, layer solver {phys.layer_solver}, memory estimate {est_mb / 1024:.2g} GB")
     t0 = time.perf_counter()
     pb = FSIProblem(geom.mesh, geom.cell_tags, phys, fluid_id=geo.tags.FLUID, solid_id=geo.tags.SOLID,
                     log=log).setup()
@@ -305,6 +311,8 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
                               bottom="navier-slip" if phys.slip else "no-slip"),
                 coupling=dict(method=sv.coupling, tolerance=sv.tolerance, iterations=len(history),
                               history=history),
+                fluid_model=phys.fluid_model, layer_solver=phys.layer_solver,
+                layer_stats=getattr(pb.solid, "stats", None),
                 fluid_stats=pb.fluid.stats, overrides=ov, material=dict(E=phys.E, nu=phys.nu),
                 memory_estimate_mb=est_mb, converged=error is None, error=error)
     if result is not None:

@@ -36,11 +36,15 @@ scene, so a scene holds only what its case needs)::
     ny_solid = 3               # through the layer thickness Delta(x)
     nz = 4                     # 3D only: across the half width [0, W] (a full domain has 2 nz)
 
+    [fluid]                    # read by ehd3d
+    model = "navier-stokes"    # ["navier-stokes"] | "stokes" (no inertia) | "lubrication" (Reynolds film)
+
     [solver]                   # read by ehd3d
     coupling = "iqn-ils"       # ["iqn-ils"] | "aitken"
     tolerance = 1e-8           # [1e-8] relative interface residual, in (0, 1)
     max_iterations = 30        # [30] >= 1
-    inertia = true             # [true] Navier-Stokes (true) or Stokes (false)
+    layer_solver = "auto"      # ["auto"] | "direct" (MUMPS LU) | "iterative" (Krylov + AMG); auto picks by size
+    layer_rtol = 1e-10         # [1e-10] relative residual of the iterative layer solve, in (0, 1e-4]
 
     [output]                   # read by ehd3d
     fields = true              # [true] write velocity, pressure, displacement
@@ -73,7 +77,7 @@ from ehd_reduced import system as _system
 from ehd_reduced.cli import Formula
 
 __all__ = ["Scene", "CaseSpec", "GeometrySpec", "BoundarySpec", "MeshSpec", "Counts", "SolverSpec",
-           "OutputSpec", "load", "loads", "from_dict", "LEVELS", "SYSTEMS"]
+           "OutputSpec", "FluidSpec", "load", "loads", "from_dict", "LEVELS", "SYSTEMS"]
 
 SYSTEMS = ("table1", "table2")
 #: Mesh levels, each refining every direction of the previous one by RATIO.
@@ -83,6 +87,8 @@ LAYER_ENDS = ("rollers", "free", "clamped")
 LAYER_SIDES = ("free", "clamped", "rollers")
 FLUID_SIDES = ("no-slip",)
 COUPLINGS = ("iqn-ils", "aitken")
+FLUID_MODELS = ("navier-stokes", "stokes", "lubrication")
+LAYER_SOLVERS = ("auto", "direct", "iterative")
 
 
 # ------------------------------------------------------------------ the tree
@@ -147,13 +153,25 @@ class MeshSpec:
 
 
 @dataclass(frozen=True)
+class FluidSpec:
+    """``[fluid]`` (read by ehd3d): the fluid model."""
+
+    model: str = "navier-stokes"
+
+    @property
+    def inertia(self) -> bool:
+        return self.model == "navier-stokes"
+
+
+@dataclass(frozen=True)
 class SolverSpec:
-    """``[solver]`` (read by ehd3d): interface coupling and nonlinear iteration."""
+    """``[solver]`` (read by ehd3d): interface coupling, nonlinear iteration, the layer's linear solver."""
 
     coupling: str = "iqn-ils"
     tolerance: float = 1e-8
     max_iterations: int = 30
-    inertia: bool = True
+    layer_solver: str = "auto"
+    layer_rtol: float = 1e-10
 
 
 @dataclass(frozen=True)
@@ -181,6 +199,7 @@ class Scene:
     mesh: MeshSpec
     solver: SolverSpec
     output: OutputSpec
+    fluid: FluidSpec = FluidSpec()
 
     # -- the system
     @property
@@ -295,6 +314,7 @@ class Scene:
                  boundary=dict(layer_ends=self.boundary.layer_ends),
                  mesh=dict(level=self.mesh.level, thin_floor=self.mesh.thin_floor, x_grading=self.mesh.x_grading,
                            coarse={k: v for k, v in vars(self.mesh.coarse).items() if v is not None}),
+                 fluid=dict(vars(self.fluid)),
                  solver=dict(vars(self.solver)),
                  output={k: v for k, v in vars(self.output).items() if v is not None})
         for k in ("target", "slip"):
@@ -436,7 +456,7 @@ def loads(text: str, source: str = "<string>") -> Scene:
 def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
     """Validate a scene given as a dict of sections (as tomllib returns)."""
     top = _Reader(source, "", data)
-    known = ("case", "geometry", "boundary", "mesh", "solver", "output")
+    known = ("case", "geometry", "boundary", "mesh", "fluid", "solver", "output")
     for key in list(top.table):
         if key not in known:
             raise ValueError(f"{source}: unknown section [{key}]; known sections: {', '.join(known)}")
@@ -500,11 +520,18 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
     r.done()
     mesh = MeshSpec(level=level, thin_floor=floor, x_grading=xg, z_grading=zg, coarse=coarse)
 
+    r = sect["fluid"]
+    fluid = FluidSpec(model=r.take("model", str, "navier-stokes", allowed=FLUID_MODELS))
+    r.done()
+
     r = sect["solver"]
+    if "inertia" in r.table:
+        r.fail("inertia", "is replaced by [fluid] model = \"navier-stokes\" (inertia) or \"stokes\" (none)")
     solver = SolverSpec(coupling=r.take("coupling", str, "iqn-ils", allowed=COUPLINGS),
                         tolerance=r.take("tolerance", float, 1e-8, lo=0.0, lo_open=True, hi=1.0, hi_open=True),
                         max_iterations=r.take("max_iterations", int, 30, lo=1),
-                        inertia=r.take("inertia", bool, True))
+                        layer_solver=r.take("layer_solver", str, "auto", allowed=LAYER_SOLVERS),
+                        layer_rtol=r.take("layer_rtol", float, 1e-10, lo=0.0, lo_open=True, hi=1e-4))
     r.done()
 
     r = sect["output"]
@@ -516,5 +543,5 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
     output = OutputSpec(fields=r.take("fields", bool, True), spanwise=spanwise, png=r.take("png", bool, True))
     r.done()
 
-    return Scene(source=source, case=case, geometry=geometry, boundary=boundary, mesh=mesh, solver=solver,
+    return Scene(source=source, case=case, geometry=geometry, boundary=boundary, mesh=mesh, fluid=fluid, solver=solver,
                  output=output)

@@ -61,7 +61,8 @@ def test_design_sets_thickness_and_outlet_pressure():
 
 def test_defaults_fill_the_optional_sections():
     s = geo.loads(MINIMAL_3D)
-    assert s.solver == gscene.SolverSpec("iqn-ils", 1e-8, 30, True)
+    assert s.solver == gscene.SolverSpec("iqn-ils", 1e-8, 30, "auto", 1e-10)
+    assert s.fluid == gscene.FluidSpec("navier-stokes") and s.fluid.inertia
     assert s.output.spanwise is True and s.boundary.layer_sides == "free" and s.boundary.fluid_sides == "no-slip"
     assert s.mesh.counts("coarse") == gscene.Counts(40, 2, 3, 4)
     assert s.mesh.counts("fine") == gscene.Counts(160, 8, 12, 16)
@@ -103,7 +104,10 @@ def test_unknown_key_names_the_key_and_the_file(tmp_path, text, needle):
     (MINIMAL_2D + "[boundary]\nlayer_ends = 'glued'\n", "layer_ends"),
     (MINIMAL_2D + "[solver]\ncoupling = 'newton'\n", "coupling"),
     (MINIMAL_2D + "[solver]\nmax_iterations = 0\n", "max_iterations"),
-    (MINIMAL_2D + "[solver]\ninertia = 1\n", "inertia"),
+    (MINIMAL_2D + "[solver]\ninertia = true\n", r"\[solver\] inertia: is replaced by \[fluid\] model"),
+    (MINIMAL_2D + "[fluid]\nmodel = 'euler'\n", r"\[fluid\] model: must be one of"),
+    (MINIMAL_2D + "[solver]\nlayer_solver = 'cg'\n", r"\[solver\] layer_solver: must be one of"),
+    (MINIMAL_2D + "[solver]\nlayer_rtol = 0.1\n", r"\[solver\] layer_rtol: must be <= 0.0001"),
     (MINIMAL_2D + "[solver]\ncontinuation_steps = 1\n", "unknown key 'continuation_steps'"),
     (MINIMAL_2D.replace("[geometry]\ndimension = 2\n", ""), "geometry"),
 ])
