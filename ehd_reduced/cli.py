@@ -219,7 +219,8 @@ def check_output_path(path, what: str, kind: str = "file") -> Path:
     """Refuse, before anything is computed, an output path that cannot be written:
     a name longer than the file system allows, a parent that is a regular file, a
     directory where a file is wanted (or a file where a directory is), a parent
-    without write permission. Nothing is created. Raises _CliError naming it."""
+    without write permission. Nothing is left behind (a probe file in the nearest
+    existing directory is removed at once). Raises _CliError naming it."""
     raw = str(path)
     if not raw.strip():
         raise _CliError(f"{what}: empty path")
@@ -248,6 +249,14 @@ def check_output_path(path, what: str, kind: str = "file") -> Path:
         where = anc
     if not os.access(where, os.W_OK | os.X_OK):
         raise _CliError(f"{what} {raw}: no permission to write in {where}")
+    # access() says yes to root everywhere; a probe file (removed at once) asks the file system
+    import tempfile
+    try:
+        fd, probe = tempfile.mkstemp(dir=where, prefix=".ehd-probe-")
+    except OSError as exc:
+        raise _CliError(f"{what} {raw}: no permission to write in {where} ({exc.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
     return p
 
 

@@ -173,3 +173,85 @@ def test_formula_deep_nesting_within_the_length_limit_is_fine():
 
 def test_formula_huge_power_overflows_instead_of_hanging():
     assert np.all(np.isinf(cli.Formula("10**10**10")(np.zeros(3))))
+
+
+# ------------------------------------------------------------ outputs that cannot be written
+def _unwritable_dir(tmp_path):
+    """A directory this process cannot write in (a read-only one, or /sys as root), or None."""
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    candidates = [ro, Path("/sys"), Path("/proc/sys")]
+    for d in candidates:
+        try:
+            (d / ".probe").write_text("x")
+        except OSError:
+            return d
+        else:
+            (d / ".probe").unlink()
+    return None
+
+
+def _bad_outputs(tmp_path):
+    regular = tmp_path / "a-file"
+    regular.write_text("x")
+    long_name = tmp_path / ("n" * 300)
+    out = {"under a regular file": (regular / "x.json", f"{regular} is not a directory"),
+           "name too long": (long_name / "x.json", "has 300 bytes; this file system allows at most"),
+           "a directory": (tmp_path, "is a directory, not a file")}
+    ro = _unwritable_dir(tmp_path)
+    if ro is not None:
+        out["permission denied"] = (ro / "x.json", f"no permission to write in {ro}")
+    return out
+
+
+@pytest.mark.parametrize("kind", ["under a regular file", "name too long", "a directory", "permission denied"])
+@pytest.mark.parametrize("command", [("design", "--case", "fig3b", "-o"), ("solve", "--phi0", "1e-5", "--p0-bar", "1",
+                                                                          "-o"),
+                                     ("bench", "--quick", "--plot"), ("figures", "--only", "fig4b", "--out")])
+def test_an_output_that_cannot_be_written_is_one_error_line_before_any_work(tmp_path, capsys, command, kind):
+    bad = _bad_outputs(tmp_path)
+    if kind not in bad:
+        pytest.skip("no unwritable directory on this machine")
+    path, why = bad[kind]
+    if command[0] == "figures":
+        if kind == "a directory":  # a directory is what --out wants; a regular file is not
+            path, why = tmp_path / "a-file", "exists and is not a directory"
+        elif kind != "name too long":
+            path = path.parent if kind == "permission denied" else path.with_suffix("")
+        if kind == "permission denied":
+            path = path / "figs"
+    import time
+    t0 = time.perf_counter()
+    rc = cli.main([*command, str(path)])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert err.count("\n") == 1 and err.startswith("error: ")
+    assert str(path)[:200] in err and why in err, err
+    assert time.perf_counter() - t0 < 2.0  # refused before the work (the benchmark takes a minute)
+
+
+def test_no_traceback_from_a_bad_output_in_a_real_process(tmp_path):
+    regular = tmp_path / "a-file"
+    regular.write_text("x")
+    r = run_cli("figures", "--out", str(regular / "figs"))
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr == f"error: --out {regular / 'figs'}: {regular} is not a directory\n"
+
+
+def test_a_grid_above_the_memory_limit_is_refused_before_it_is_made(capsys, monkeypatch):
+    # before: np.linspace of 1e10 points raised a MemoryError traceback (or ran the machine out of memory)
+    assert cli.main(["design", "--case", "fig3b", "--n", "10000000000"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: design --case fig3b on 10000000000 points needs about") and "EHD_REDUCED_MAX_MEMORY" in err
+    monkeypatch.setenv("EHD_REDUCED_MAX_MEMORY", "1M")
+    assert cli.main(["solve", "--phi0", "1e-5", "--p0-bar", "1"]) == 1
+    assert "above the memory limit of 1.05 MB" in capsys.readouterr().err
+
+
+def test_solve_json_has_no_constant_flags_and_a_real_error_estimate(capsys):
+    for method in ("fd-newton", "ivp", "auto"):
+        assert cli.main(["solve", "--phi0", "1e-5", "--p0-bar", "1", "--n", "101", "--method", method, "--json"]) == 0
+        d = json.loads(capsys.readouterr().out)
+        assert "success" not in d and "status" not in d
+        assert isinstance(d["error_estimate"], float) and d["error_estimate"] > 0  # was null (NaN) for fd, ivp
