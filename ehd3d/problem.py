@@ -59,6 +59,9 @@ class Physics:
     layer_rtol: float = 1e-10  # relative residual of the iterative layer solve
 
 
+FLUID_MODELS = ("navier-stokes", "stokes", "lubrication")
+
+
 class CouplingError(RuntimeError):
     def __init__(self, msg, history):
         super().__init__(msg)
@@ -77,7 +80,20 @@ class Result:
 
 
 class FSIProblem:
+    """The coupled problem. ``phys.fluid_model``: "navier-stokes" (the convective term as
+    ``phys.inertia`` says), "stokes" (no convective term), or "lubrication": then
+    ``FSIProblem(...)`` returns an :class:`ehd3d.lubrication.LubricationProblem` (a Reynolds
+    film on the interface instead of the fluid mesh; the same interface for run.py)."""
+
+    def __new__(cls, msh=None, cell_tags=None, phys=None, **kwargs):
+        if cls is FSIProblem and getattr(phys, "fluid_model", None) == "lubrication":
+            from .lubrication import LubricationProblem
+            cls = LubricationProblem
+        return super().__new__(cls)
+
     def __init__(self, msh, cell_tags, phys: Physics, *, fluid_id=1, solid_id=2, log=None):
+        if phys.fluid_model not in FLUID_MODELS:
+            raise ValueError(f"fluid_model must be one of {', '.join(FLUID_MODELS)}; got {phys.fluid_model!r}")
         self.parent = msh
         self.cell_tags = cell_tags
         self.phys = phys
@@ -93,9 +109,12 @@ class FSIProblem:
         ph = self.phys
         tdim = self.parent.topology.dim
         self.tdim = tdim
-        self.fmesh, self.fcells, _, _ = dmesh.create_submesh(self.parent, tdim, self.cell_tags.find(self.ids[0]))
+        film = ph.fluid_model == "lubrication"  # no fluid mesh: the film lives on the layer's interface
+        ff = {}
+        if not film:
+            self.fmesh, self.fcells, _, _ = dmesh.create_submesh(self.parent, tdim, self.cell_tags.find(self.ids[0]))
+            ff = boundary_facets(self.fmesh, L=ph.L, H=ph.H, W=ph.W, symmetric=ph.symmetric, part="fluid")
         self.smesh, self.scells, _, _ = dmesh.create_submesh(self.parent, tdim, self.cell_tags.find(self.ids[1]))
-        ff = boundary_facets(self.fmesh, L=ph.L, H=ph.H, W=ph.W, symmetric=ph.symmetric, part="fluid")
         sf = boundary_facets(self.smesh, L=ph.L, H=ph.H, W=ph.W, symmetric=ph.symmetric, part="solid")
         for name, fs in list(ff.items()) + list(sf.items()):
             n = self.comm.allreduce(len(fs))
@@ -103,9 +122,10 @@ class FSIProblem:
                 raise RuntimeError(f"mesh has no '{name}' facets: check the geometry (L = {ph.L}, H = {ph.H} mm)")
         self.times["submesh_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        self.fluid = Fluid(self.fmesh, ff, mu=ph.mu, rho=ph.rho, p0=ph.p0, flux=ph.flux, slip=ph.slip,
-                           inertia=ph.inertia, symmetric=ph.symmetric)
-        self.times["fluid_setup_s"] = time.perf_counter() - t0
+        if not film:  # the film is made in _interface_maps, from the layer's interface
+            self.fluid = Fluid(self.fmesh, ff, mu=ph.mu, rho=ph.rho, p0=ph.p0, flux=ph.flux, slip=ph.slip,
+                               inertia=ph.inertia and ph.fluid_model != "stokes", symmetric=ph.symmetric)
+            self.times["fluid_setup_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         self.solid = Solid(self.smesh, sf, E=ph.E, nu=ph.nu, ends=ph.layer_ends, sides=ph.layer_sides,
                            symmetric=ph.symmetric, formulation=ph.formulation)
@@ -115,13 +135,14 @@ class FSIProblem:
         self.times["interface_maps_s"] = time.perf_counter() - t0
         return self
 
-    def _interface_maps(self, ff, sf):
+    def _interface_vertices(self, sf):
+        """(a) layer interface vertices: a Q1 vector space on the solid mesh; x_if, the
+        canonical order (sorted keys), and each rank's owned rows in it."""
         gdim = self.parent.geometry.dim
         self.gdim = gdim
         axes = (0, 2) if self.tdim == 3 else (0,)
         self.axes = axes
         fdim = self.tdim - 1
-        # (a) layer interface vertices: a Q1 vector space on the solid mesh
         self.S1 = fem.functionspace(self.smesh, ("Lagrange", 1, (gdim,)))
         self.s1 = fem.Function(self.S1)
         dofs = fem.locate_dofs_topological(self.S1, fdim, sf["interface"])
@@ -132,6 +153,10 @@ class FSIProblem:
         self.if_keys, self.x_if = itf.allgather_table(self.comm, k, coords[:, :gdim])
         self.s1_owned = dofs
         self.s1_rows = itf.lookup(self.if_keys, k, "layer interface")
+
+    def _interface_maps(self, ff, sf):
+        self._interface_vertices(sf)
+        gdim, axes, fdim = self.gdim, self.axes, self.tdim - 1
         # (b) fluid geometry nodes -> interface column
         X = self.fmesh.geometry.x
         self.X0 = X.copy()
