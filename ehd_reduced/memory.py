@@ -17,9 +17,9 @@ The limit, first that is set:
 The estimates are linear in the grid sizes (quadratic in the Chebyshev
 interval size), with per-point costs measured as the peak resident set size
 of a fresh process over sizes 1e5 to 1e7 points (:func:`measure`; the README
-gives the numbers). They are meant to be upper estimates, within a factor of
-about 1.5 of the measured peak on large grids; on small grids a fixed
-allowance of 16 MiB dominates them.
+gives the numbers). They are upper estimates: 1.1 to 1.8 times the measured
+peak from 1e6 points on; on small grids a fixed allowance of 16 MiB dominates
+them.
 """
 from __future__ import annotations
 
