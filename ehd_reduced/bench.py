@@ -120,10 +120,17 @@ def plot(rows, path):
     save_figure(fig, path, dpi=130)
 
 
+def _nonempty(text):
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must be a non-empty path")
+    return text
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m ehd_reduced bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print the rows as JSON")
-    ap.add_argument("--plot", metavar="PATH", help="also write the error-against-time plot (PNG)")
+    ap.add_argument("--plot", metavar="PATH", type=_nonempty,
+                    help="also write the error-against-time plot (PNG)")
     ap.add_argument("--quick", action="store_true", help="fd-newton only up to n = 10001")
     args = ap.parse_args(argv)
     from .cli import _CliError, _error, _os_reason, check_output_path

@@ -160,6 +160,13 @@ def _finite_float(text):
     return v
 
 
+def _path_arg(text):
+    """A path; an empty one is refused (Path('') would silently mean the current directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must be a non-empty path")
+    return Path(text)
+
+
 def _positive_float(text):
     v = _finite_float(text)
     if not v > 0:
@@ -383,7 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--n", type=_int_at_least(5), default=None,
                    help="points of the output grid on [-5, 5] (default 1001)")
     d.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
-    d.add_argument("-o", "--output", type=Path, default=None, help="also write the JSON object to this file")
+    d.add_argument("-o", "--output", type=_path_arg, default=None, help="also write the JSON object to this file")
     d.set_defaults(handler=_cmd_design)
 
     s = sub.add_parser("solve", help="forward problem for formulas xi(x) and b/H(x)",
@@ -401,12 +408,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--n", type=_int_at_least(5), default=1001, help="points of the output grid (default 1001)")
     s.add_argument("--method", choices=METHODS, default="auto", help="solver (default auto)")
     s.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
-    s.add_argument("-o", "--output", type=Path, default=None, help="also write the JSON object to this file")
+    s.add_argument("-o", "--output", type=_path_arg, default=None, help="also write the JSON object to this file")
     s.set_defaults(handler=_cmd_solve)
 
     f = sub.add_parser("figures", help="write the paper's figures 2-9 as PNGs (needs matplotlib)",
                        description="Write fig2a.png ... fig6b.png, fig7.png, fig8.png, fig9.png.")
-    f.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    f.add_argument("--out", type=_path_arg, required=True, help="output directory (created if missing)")
     f.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")
     f.add_argument("--only", nargs="+", metavar="NAME", default=None,
                    choices=(*cases.NAMES, "fig7", "fig8", "fig9"), help="write only these figures")

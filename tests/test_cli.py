@@ -44,9 +44,12 @@ def test_design_json_is_one_object_with_the_case_groups(fig3b_json):
 def test_design_json_arrays_share_the_grid_and_the_gap_meets_the_target(fig3b_json):
     d = fig3b_json
     assert len(d["x"]) == len(d["xi"]) == len(d["gap"]) == len(d["gap_target"]) == len(d["b_over_H"]) == 1001
-    err = np.max(np.abs(np.array(d["gap"]) - np.array(d["gap_target"])))
-    assert err <= 1e-8
-    assert d["target_error"] == pytest.approx(err, abs=1e-15)
+    # against fig3b's target written out here (s = kappa x): gap = 2 - 0.95 tanh(s / 0.2)
+    x = np.array(d["x"])
+    target = 2 - 0.95 * np.tanh(0.2 * x / 0.2)
+    np.testing.assert_allclose(d["gap_target"], target, rtol=1e-14)
+    assert np.max(np.abs(np.array(d["gap"]) - target)) <= 1e-8
+    assert 0 <= d["target_error"] <= 1e-8 and d["accepted"] == []
 
 
 def test_design_grid_size_and_output_file(tmp_path):
@@ -82,9 +85,14 @@ def test_unknown_case_exits_2_naming_the_allowed_names():
     (("solve", "--phi0", "abc", "--p0-bar", "1"), "--phi0"),
     (("solve", "--phi0", "-1e-5", "--p0-bar", "1"), "--phi0"),
     (("solve", "--xi", "__import__('os').getcwd()", "--phi0", "1e-5", "--p0-bar", "1"), "--xi"),
+    # an empty path meant the current directory: figures were written into it
+    (("figures", "--out", ""), "--out"),
+    (("design", "--case", "fig2a", "-o", ""), "-o/--output"),
+    (("bench", "--plot", ""), "--plot"),
 ])
-def test_bad_arguments_exit_2_naming_the_parameter(args, param):
-    r = run_cli(*args)
+def test_bad_arguments_exit_2_naming_the_parameter(args, param, tmp_path):
+    r = run_cli(*args, cwd=tmp_path)  # in a scratch directory: a wrongly accepted "" writes there
+    assert list(tmp_path.iterdir()) == []
     assert r.returncode == 2
     assert param in r.stderr
     assert "Traceback" not in r.stderr
