@@ -210,7 +210,8 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
     g_out = 1.0 + a * xi_out * p0_bar
     if g_out <= _G_CLOSED:
         raise ChannelClosedError(hi, f"at the outlet 1 + a xi p0_bar = {g_out:.3g} with p0_bar = {p0_bar:g}")
-    _check_gap_range(a, xi_c, xg, xi_out, g_out, kappa, phi0, gamma, p0_bar)
+    xi_grid = xi_c(xg)  # reused for the result
+    _check_gap_range(a, xi_grid, xi_out, g_out, kappa, phi0, gamma, p0_bar)
     prob = _Problem(lo, hi, a, p0_bar, xi_c, bb_c, rtol, lim)
 
     try:
@@ -228,13 +229,13 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
             sol.message = f"{first}; fell back to ivp: {sol.message}"
         except _NotConverged as exc2:
             _raise_failure(prob, "ivp", exc2, first)
-    return _result(prob, xg, sol, chosen, gamma, kappa, phi0, time.perf_counter() - t0)
+    return _result(prob, xg, sol, chosen, gamma, kappa, phi0, time.perf_counter() - t0, xi_grid)
 
 
-def _check_gap_range(a, xi_c, xg, xi_out, g_out, kappa, phi0, gamma, p0_bar):
+def _check_gap_range(a, xi_grid, xi_out, g_out, kappa, phi0, gamma, p0_bar):
     """Refuse parameters whose gap leaves double precision's comfortable range: the
     estimate is the uniform layer's closed form with the thickest xi, no slip."""
-    xi_max = max(float(np.max(xi_c(xg))), xi_out)
+    xi_max = max(float(np.max(xi_grid)), xi_out)
     with np.errstate(over="ignore"):
         g_est = (max(g_out, 1.0) ** 4 + 96.0 * a * xi_max / kappa) ** 0.25 if g_out <= v.GAP_MAX else g_out
     if not g_est <= v.GAP_MAX:
@@ -706,9 +707,9 @@ def _solve_ivp(prob, xg=None, integrator="DOP853"):
                                               f"{est:.2e} from a run at 10 x rtol)")
 
 
-def _result(prob, xg, sol, method, gamma, kappa, phi0, wall):
+def _result(prob, xg, sol, method, gamma, kappa, phi0, wall, XI):
     p = np.asarray(sol.p_at(xg) if sol.at_output is None else sol.at_output, dtype=float)
-    XI, BB = prob.xi(xg), prob.bb(xg)
+    BB = prob.bb(xg)
     g = model.gap(p, XI, prob.a)
     bad = ~np.isfinite(p)
     if np.any(bad):

@@ -3,7 +3,7 @@ inverse(forward(input)) == input, the regularisation steps, and the verification
 refuses a regularised design that misses its target."""
 import numpy as np
 import pytest
-from scipy.integrate import quad
+from scipy.integrate import cumulative_trapezoid
 
 from ehd_reduced import TABLE1, ConvergenceError, InfeasibleTargetError, inverse_a, inverse_b, inverse_c, solve
 
@@ -187,12 +187,12 @@ def _check_round_trip(mean, amp, freq, b0, shift):
         d = inverse_b(target, slip, phi0=PHI0, beta=BETA, **COMMON)
     except InfeasibleTargetError as exc:
         a0 = PHI0 / GAMMA
-        g_out = target(5.0)
-        def p_of(x):
-            flux = lambda z: 12 * (target(z) + slip(z)) / (target(z) ** 3 * (target(z) + 4 * slip(z)))
-            return (g_out - 1) / a0 + quad(flux, x, 5.0, epsabs=1e-12)[0]
-        xs = np.linspace(-5, 5, 201)
-        xi_raw = np.array([(target(z) - 1) / (a0 * p_of(z)) for z in xs])
+        xs = np.linspace(-5, 5, 20001)
+        g, bb = target(xs), slip(xs)
+        flux = 12 * (g + bb) / (g**3 * (g + 4 * bb))
+        # p = p0 + int_x^5 flux, by the trapezoidal rule from the outlet (error ~1e-8 here)
+        p = (target(5.0) - 1) / a0 + cumulative_trapezoid(flux[::-1], -xs[::-1], initial=0)[::-1]
+        xi_raw = (g - 1) / (a0 * p)
         assert xi_raw.min() <= 1e-6 * np.abs(xi_raw).max(), exc
         return
     assert d.target_error <= 1e-6 * np.abs(d.gap_target).max()
