@@ -171,13 +171,14 @@ class Film:
         self.phi = fem.Function(self.V)
         self.p = fem.Function(self.V, name="pressure_Pa")
         self.mu = float(phys.mu)
+        self.b = None
         if phys.slip is not None:
             self.b = fem.Function(self.V, name="slip_mm")
             self.b.x.array[:] = np.asarray(phys.slip(X[:, 0]), dtype=float) * np.ones(X.shape[0])
             if np.any(self.b.x.array < 0):
                 raise ValueError("slip length b(x) must be >= 0")
-        else:
-            self.b = None  # no slip: k = h^3/(12 mu), no slip factor anywhere
+            if not np.any(self.b.x.array > 0):
+                self.b = None  # b = 0 everywhere: k = h^3/(12 mu), no slip factor anywhere
         # boundaries of the film: inlet, outlet (Dirichlet), side walls (3D)
         fdim = dim - 1
         msh.topology.create_connectivity(fdim, dim)

@@ -18,6 +18,12 @@ Coupling (partitioned, Dirichlet-Neumann on the interface displacement d):
 
 Started from the reduced model's interface displacement this needs a handful of
 iterations; every iteration prints one line (rank 0).
+
+Fluid models (``Physics.fluid_model``): "navier-stokes" (above; the convective
+term as ``Physics.inertia`` says), "stokes" (the same without the convective
+term), "lubrication" (:mod:`ehd3d.lubrication`: a Reynolds film on the layer's
+interface instead of the fluid mesh; ``FSIProblem(...)`` then returns a
+``LubricationProblem`` with the same interface).
 """
 from __future__ import annotations
 
