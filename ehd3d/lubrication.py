@@ -42,16 +42,25 @@ Load on the layer: the film's traction on the deformed interface y = H + u_y,
 per unit reference area (x, z): normal p (viscous normal stress vanishes on a
 no-slip wall), and tangential -p grad h (the pressure on the tilted wall) plus
 the wall shear -(h/2) (h + 2b)/(h + b) grad p. Both tangential parts are
-O(H/L) of p; their effect on u_y is O((H/L) Delta/L) smaller again (~1e-5 here,
-measured in tests), kept because they cost nothing (``tangential_load=False``
-drops them). The nodal forces are the integrals of the traction against the
+O(H/L) of p along x (up to 2 % of p across a free side edge's bulge, where
+grad h is largest); they change the gap by 7e-5 of its maximum in the 2D test
+case, which is what the Navier-Stokes model's traction has too, so they are kept
+(``tangential_load=False`` drops them). The nodal forces are the integrals of the traction against the
 film's Q2 basis, which is the trace of the layer's Q2 basis on its interface
 facets (the film mesh is made of those facets, so its Q2 nodes are the layer's
 interface Q2 nodes): consistent nodal forces, replicated on every rank.
 
-Coupling variable: u_y at the layer's interface Q2 nodes (so the gap h = H + u_y
-has the layer's Q2 resolution; the Navier-Stokes model's moving mesh has a
-piecewise bilinear wall between the vertices). IQN-ILS (:mod:`ehd3d.coupling`)
+The film lies on the deformed interface: its mesh follows the interface's
+in-plane displacement (u_x, u_z) (the layer stretches its surface by O(p/E)
+strains, which change the film's resistance at first order: 2.8e-4 of the max
+gap in the 2D test case, as large as the rest of the difference to the
+Navier-Stokes model together; ``in_plane=False`` keeps the film on the
+reference x, z).
+
+Coupling variable: u_y, u_x (and u_z) at the layer's interface Q2 nodes (so the
+gap h = H + u_y has the layer's Q2 resolution; the Navier-Stokes model's moving
+mesh has a piecewise bilinear wall between the vertices, ``gap_from_vertices=True``
+imitates that). IQN-ILS (:mod:`ehd3d.coupling`)
 works on this replicated vector. Each iteration: one film assembly and
 factorisation ((2 nx + 1) x (2 nz + 1) unknowns at most, on COMM_SELF on every
 rank), one layer solve (the layer's LU is computed once).
@@ -59,9 +68,9 @@ rank), one layer solve (the layer's LU is computed once).
 Left out, and reported (``LubricationProblem.estimates``, in run.json's
 fluid_stats): inertia (reduced Reynolds number Re h/L, Re = rho q / mu, and the
 first inertial correction of the pressure, -(27/35) rho q^2 (1/h^2 - 1/h_out^2)),
-the film's curvature and slope ((H/L)^2 and max |grad h|^2), the interface's
-in-plane motion (u_x, u_z) under the film, and the side-wall layer (applied or
-not: its size c h / W and the pressure change it makes).
+the film's curvature and slope ((H/L)^2 and max |grad h|^2), the shift of the
+gap by the in-plane motion (included), the tangential load (included) and the
+side-wall layer (applied or not: its size c h / W and the pressure change it makes).
 """
 from __future__ import annotations
 
@@ -86,14 +95,15 @@ QUADRATURE_DEGREE = 8  # h^3 (Q2) times grad Q2 x grad Q2: exact enough for the 
 
 
 # ------------------------------------------------------------------ side-wall layer
-def side_wall_coefficient(beta, terms: int = 400) -> np.ndarray:
+def side_wall_coefficient(beta, terms: int = 200, bisections: int = 50) -> np.ndarray:
     """Width of the no-slip side wall's flux deficit over h, c(b/h) (module docstring).
 
     The roots of tan t = -beta t, t_n = n pi - delta_n with tan delta = beta (n pi - delta),
     by bisection on delta in [0, pi/2); the integrals in closed form (s = 1 - y/h):
     u_inf = (2 - A) s - s^2 (A = 1/(1 + beta)), <phi, phi> = 1/2 - sin 2t / 4t,
     <1, phi> = (1 - cos t)/t, <s, phi> = (sin t - t cos t)/t^2,
-    <s^2, phi> = -cos t / t + 2 sin t / t^2 + 2 (cos t - 1)/t^3. Terms fall as t^-5."""
+    <s^2, phi> = -cos t / t + 2 sin t / t^2 + 2 (cos t - 1)/t^3. Terms fall as t^-5: 200
+    terms leave 1e-10 of c, 50 bisections 1e-15 of pi/2 (one call on 161 wall nodes: 30 ms)."""
     beta = np.atleast_1d(np.asarray(beta, dtype=float))
     if np.any(beta < 0) or not np.all(np.isfinite(beta)):
         raise ValueError("side_wall_coefficient: b/h must be finite and >= 0")
@@ -101,7 +111,7 @@ def side_wall_coefficient(beta, terms: int = 400) -> np.ndarray:
     b = beta[:, None]
     lo = np.zeros((beta.size, terms))
     hi = np.full_like(lo, np.pi / 2)
-    for _ in range(60):
+    for _ in range(bisections):
         mid = 0.5 * (lo + hi)
         f = np.tan(mid) - b * (n * np.pi - mid)
         lo = np.where(f < 0, mid, lo)
@@ -119,7 +129,7 @@ def side_wall_coefficient(beta, terms: int = 400) -> np.ndarray:
     return (a * one / t).sum(axis=1) / q_inf
 
 
-C_NO_SLIP = float(side_wall_coefficient(0.0)[0])  # 0.31512...
+C_NO_SLIP = float(side_wall_coefficient(0.0, terms=20000)[0])  # 0.31512443814...
 
 
 def conductance(h, b, mu):

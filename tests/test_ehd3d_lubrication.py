@@ -49,7 +49,7 @@ def test_side_wall_coefficient():
     1 - 0.630 h/w for the full width w = 2W); for b -> infinity the bottom is a symmetry
     plane of a duct of height 2h, so the deficit doubles, c -> 2 c(0); c grows with b/h."""
     classical = 96 / np.pi**5 * sum(n**-5.0 for n in range(1, 4001, 2))
-    assert C_NO_SLIP == pytest.approx(classical, rel=1e-10)  # 400 terms: the tail is 5e-12
+    assert C_NO_SLIP == pytest.approx(classical, rel=1e-12)
     c = side_wall_coefficient([0.0, 0.1, 1.0, 10.0, 1e7])
     assert np.all(np.diff(c) > 0)
     assert c[-1] == pytest.approx(2 * classical, rel=1e-5)
