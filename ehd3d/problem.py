@@ -134,7 +134,8 @@ class FSIProblem:
             self.times["fluid_setup_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         self.solid = Solid(self.smesh, sf, E=ph.E, nu=ph.nu, ends=ph.layer_ends, sides=ph.layer_sides,
-                           symmetric=ph.symmetric, formulation=ph.formulation)
+                           symmetric=ph.symmetric, formulation=ph.formulation,
+                           solver=ph.layer_solver, rtol=ph.layer_rtol)
         self.times["solid_setup_factorise_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         self._interface_maps(ff, sf)

@@ -4,63 +4,180 @@ Formulations (``formulation=``):
 
 ``"mixed"`` (default)
     displacement-pressure Q2/Q1: 2G (eps(u), eps(v)) - (pi, div v) - (psi, div u)
-    - (pi, psi)/lambda = <t, v>; free of volumetric locking as nu -> 1/2.
+    - (pi, psi)/lambda = <t, v>; free of volumetric locking as nu -> 1/2, and
+    valid at nu = 1/2 exactly (1/lambda = 0: the incompressible layer).
 ``"displacement"``
-    pure displacement Q2: 2G (eps(u), eps(v)) + lambda (div u, div v) = <t, v>.
+    pure displacement Q2: 2G (eps(u), eps(v)) + lambda (div u, div v) = <t, v>
+    (nu < 1/2 only).
 
 Boundary conditions: platform clamped; layer end faces (x = +-L) ``rollers``
 (u_x = 0, default), ``free`` or ``clamped``; in 3D the side faces (z = +-W)
 ``free`` (default), ``clamped`` or ``rollers`` (u_z = 0), and u_z = 0 on a
 symmetry plane. The matrix does not change between coupling iterations, so it
-is assembled and factorised (MUMPS) once; each load is one pair of triangular
-solves. The load is a vector of nodal forces on the interface dofs.
+is assembled (and, for the direct solver, factorised) once; the load is a
+vector of nodal forces on the interface dofs.
+
+Solvers (``solver=``):
+
+``"direct"``
+    MUMPS LU of the whole matrix, factorised once; each load is one pair of
+    triangular solves. Memory grows like n^(4/3) in 3D.
+``"iterative"``
+    Krylov with algebraic multigrid, memory linear in n. The displacement form
+    (symmetric positive definite): CG preconditioned by GAMG (smoothed
+    aggregation) with the rigid-body modes as its near-nullspace. The mixed
+    form (symmetric indefinite, [[A, B^T], [B, -C]], C = M_p / lambda):
+    MINRES with the block-diagonal preconditioner diag(A, (1/(2G) + 1/lambda) M_p)
+    (the pressure Schur complement C + B A^-1 B^T is spectrally equivalent to
+    that scaled pressure mass matrix M_p, uniformly in lambda, up to lambda =
+    infinity), A by one GAMG V-cycle with the rigid-body near-nullspace, M_p
+    by Jacobi. The blocks are a PETSc MatNest on the collapsed displacement
+    (block size gdim) and pressure spaces, so A is stored once and GAMG sees
+    its node blocks. Each solve starts from the previous solution and stops
+    at ``rtol`` relative to the (preconditioned) norm of the load; a solve
+    that does not get there in ``max_it`` iterations, or breaks down, is a
+    RuntimeError (raised on every rank: the KSP's reason is collective).
+
+:func:`auto_layer_solver` is the rule that picks one by size. PETSc options
+with the prefix ``solid_`` (e.g. ``-solid_fieldsplit_u_pc_gamg_threshold``)
+override the settings.
 """
 from __future__ import annotations
+
+import math
+import time
 
 import numpy as np
 import ufl
 from basix.ufl import element, mixed_element
-from dolfinx import fem
-from dolfinx.fem.petsc import assemble_matrix
+from dolfinx import fem, la
+from dolfinx.fem.petsc import assemble_matrix, assemble_matrix_nest
 from petsc4py import PETSc
+
+from geo.resources import AUTO_ITERATIVE_SOLID_DOFS, auto_layer_solver  # noqa: F401  (the rule lives with the memory model)
 
 END_CONDITIONS = ("rollers", "free", "clamped")
 SIDE_CONDITIONS = ("free", "clamped", "rollers")
+FORMULATIONS = ("mixed", "displacement")
+SOLVERS = ("direct", "iterative")
+DEFAULT_MAX_IT = 400
+PRESSURE_CHEBYSHEV_STEPS = 6
+# BoomerAMG for the displacement block (measured on fig3b-table1-wL's layer, cells of aspect
+# ratio up to 700: CG iterations 15, 21, 32 on the coarse, medium, fine levels, where GAMG's
+# smoothed aggregation needed 71, 124, ...): a strong threshold of 0.8 lets the coarsening
+# follow the thin cells; HMIS with ext+i interpolation truncated to 4 entries keeps the
+# operator complexity low
+AMG_OPTIONS = {
+    "pc_type": "hypre",
+    "pc_hypre_type": "boomeramg",
+    "pc_hypre_boomeramg_strong_threshold": "0.8",
+    "pc_hypre_boomeramg_coarsen_type": "HMIS",
+    "pc_hypre_boomeramg_interp_type": "ext+i",
+    "pc_hypre_boomeramg_P_max": "4",
+}
+
+
+
+def _defaults(prefix, options):
+    """Put ``options`` under ``prefix`` into PETSc's options database unless already set
+    there (so that -solid_... options on the command line win)."""
+    db = PETSc.Options()
+    for k, v in options.items():
+        if not db.hasName(prefix + k):
+            db[prefix + k] = v
+
+
+_REASONS = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items() if isinstance(v, int)}
+
+
+def lame(E, nu, formulation="mixed"):
+    """(G, 1/lambda); nu = 1/2 (1/lambda = 0) only for the mixed form."""
+    if not (math.isfinite(nu) and 0.0 <= nu <= 0.5):
+        raise ValueError(f"nu must lie in [0, 0.5] (0.5: incompressible, mixed form only); got {nu!r}")
+    if nu == 0.5 and formulation != "mixed":
+        raise ValueError("nu = 0.5 (incompressible, lambda = infinity) needs the mixed formulation; the "
+                         f"{formulation!r} formulation has lambda (div u, div v) and accepts nu < 0.5 only")
+    G = E / (2 * (1 + nu))
+    inv_lam = (1 + nu) * (1 - 2 * nu) / (E * nu) if nu > 0 else math.inf
+    return G, inv_lam
+
+
+def rigid_body_modes(V):
+    """The rigid-body modes of a blocked vector space V (3 in 2D, 6 in 3D), orthonormalised,
+    as a PETSc near-nullspace over V's owned dofs."""
+    gdim = V.dofmap.index_map_bs
+    nmodes = 3 if gdim == 2 else 6
+    basis = [la.vector(V.dofmap.index_map, bs=gdim, dtype=PETSc.ScalarType) for _ in range(nmodes)]
+    b = [v.array.reshape(-1, gdim) for v in basis]
+    x = V.tabulate_dof_coordinates()
+    for c in range(gdim):
+        b[c][:, c] = 1.0
+    if gdim == 2:
+        b[2][:, 0], b[2][:, 1] = -x[:, 1], x[:, 0]
+    else:
+        b[3][:, 0], b[3][:, 1] = -x[:, 1], x[:, 0]
+        b[4][:, 0], b[4][:, 2] = x[:, 2], -x[:, 0]
+        b[5][:, 2], b[5][:, 1] = x[:, 1], -x[:, 2]
+    la.orthonormalize(basis)
+    n = V.dofmap.index_map.size_local * gdim
+    vecs = [PETSc.Vec().createWithArray(v.array[:n], bsize=gdim, comm=V.mesh.comm) for v in basis]
+    return PETSc.NullSpace().create(vectors=vecs), basis
 
 
 class Solid:
     def __init__(self, msh, facets, *, E, nu, ends="rollers", sides="free", symmetric=False,
-                 formulation="mixed"):
+                 formulation="mixed", solver="direct", rtol=1e-10, max_it=DEFAULT_MAX_IT):
+        t0 = time.perf_counter()
         if ends not in END_CONDITIONS:
             raise ValueError(f"layer_ends must be one of {END_CONDITIONS}; got {ends!r}")
         if sides not in SIDE_CONDITIONS:
             raise ValueError(f"layer_sides must be one of {SIDE_CONDITIONS}; got {sides!r}")
-        if formulation not in ("mixed", "displacement"):
+        if formulation not in FORMULATIONS:
             raise ValueError(f"formulation must be 'mixed' or 'displacement'; got {formulation!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"layer solver must be one of {SOLVERS} ('auto' is resolved by the caller with "
+                             f"auto_layer_solver); got {solver!r}")
+        if solver == "iterative" and not (0.0 < rtol < 1.0 and math.isfinite(rtol)):
+            raise ValueError(f"layer_rtol must lie in (0, 1); got {rtol!r}")
+        if solver == "iterative" and not (isinstance(max_it, int) and max_it >= 1):
+            raise ValueError(f"max_it must be an integer >= 1; got {max_it!r}")
+        G, inv_lam = lame(E, nu, formulation)
         self.msh = msh
         self.comm = msh.comm
+        self.solver = solver
+        self.rtol = float(rtol)
+        self.max_it = max_it
         tdim = msh.topology.dim
-        fdim = tdim - 1
+        self.fdim = tdim - 1
         gdim = msh.geometry.dim
+        self.gdim = gdim
         cell = msh.basix_cell()
-        G = E / (2 * (1 + nu))
-        lam = E * nu / ((1 + nu) * (1 - 2 * nu))
+        self.G, self.inv_lam = G, inv_lam
+        self.lam = math.inf if inv_lam == 0.0 else 1.0 / inv_lam
         vec = element("Lagrange", cell, 2, shape=(gdim,))
         self.formulation = formulation
         if formulation == "mixed":
             self.S = fem.functionspace(msh, mixed_element([vec, element("Lagrange", cell, 1)]))
             self.U = self.S.sub(0)
-            (u, pi), (v, psi) = ufl.TrialFunctions(self.S), ufl.TestFunctions(self.S)
-            eps = lambda w: ufl.sym(ufl.grad(w))
-            a = (2 * G * ufl.inner(eps(u), eps(v)) - pi * ufl.div(v) - psi * ufl.div(u) - pi * psi / lam) * ufl.dx
         else:
             self.S = fem.functionspace(msh, vec)
             self.U = self.S
-            u, v = ufl.TrialFunction(self.S), ufl.TestFunction(self.S)
-            eps = lambda w: ufl.sym(ufl.grad(w))
-            a = (2 * G * ufl.inner(eps(u), eps(v)) + lam * ufl.div(u) * ufl.div(v)) * ufl.dx
         self.sol = fem.Function(self.S)
-        zero = lambda: fem.Constant(msh, PETSc.ScalarType(0.0))
+        self._fixed = self._fixed_facets(facets, ends, sides, symmetric, tdim, gdim)
+        self.bcs = self._bcs(self.U)
+        self.bc_dofs = np.unique(np.concatenate([bc.dof_indices()[0] for bc in self.bcs]))
+        self.stats = dict(solver=solver, formulation=formulation, iterations=[], solve_s=[], setup_s=0.0)
+        if solver == "direct":
+            self._setup_direct()
+        elif formulation == "mixed":
+            self._setup_minres()
+        else:
+            self._setup_cg()
+        self.stats["setup_s"] = time.perf_counter() - t0
+
+    # ------------------------------------------------------------ setup
+    @staticmethod
+    def _fixed_facets(facets, ends, sides, symmetric, tdim, gdim):
         fixed = {c: [facets["platform"]] for c in range(gdim)}
         end_facets = np.union1d(facets["layer_inlet_end"], facets["layer_outlet_end"]).astype(np.int32)
         if ends == "rollers":
@@ -76,12 +193,30 @@ class Solid:
                     fixed[c].append(facets["side"])
             if symmetric:
                 fixed[2].append(facets["symmetry"])
-        self.bcs = []
-        for c, lists in fixed.items():
-            fs = np.unique(np.concatenate(lists)).astype(np.int32)
-            dofs = fem.locate_dofs_topological(self.U.sub(c), fdim, fs)
-            self.bcs.append(fem.dirichletbc(zero(), dofs, self.U.sub(c)))
-        self.bc_dofs = np.unique(np.concatenate([bc.dof_indices()[0] for bc in self.bcs]))
+        return {c: np.unique(np.concatenate(lists)).astype(np.int32) for c, lists in fixed.items()}
+
+    def _bcs(self, V):
+        zero = lambda: fem.Constant(self.msh, PETSc.ScalarType(0.0))
+        out = []
+        for c, fs in self._fixed.items():
+            dofs = fem.locate_dofs_topological(V.sub(c), self.fdim, fs)
+            out.append(fem.dirichletbc(zero(), dofs, V.sub(c)))
+        return out
+
+    @staticmethod
+    def _eps(w):
+        return ufl.sym(ufl.grad(w))
+
+    def _setup_direct(self):
+        eps = self._eps
+        G = self.G
+        if self.formulation == "mixed":
+            (u, pi), (v, psi) = ufl.TrialFunctions(self.S), ufl.TestFunctions(self.S)
+            il = fem.Constant(self.msh, PETSc.ScalarType(self.inv_lam))  # kept at 0: the pressure diagonal stays
+            a = (2 * G * ufl.inner(eps(u), eps(v)) - pi * ufl.div(v) - psi * ufl.div(u) - il * pi * psi) * ufl.dx
+        else:
+            u, v = ufl.TrialFunction(self.S), ufl.TestFunction(self.S)
+            a = (2 * G * ufl.inner(eps(u), eps(v)) + self.lam * ufl.div(u) * ufl.div(v)) * ufl.dx
         self.a = fem.form(a)
         self.A = assemble_matrix(self.a, bcs=self.bcs)
         self.A.assemble()
@@ -95,8 +230,91 @@ class Solid:
         self.ksp.setFromOptions()
         self.ksp.setUp()  # factorise once
         self.b = self.A.createVecLeft()
-        self.G, self.lam = G, lam
+        self.x = self.sol.x.petsc_vec
+        self._from = None
 
+    def _setup_cg(self):
+        """Displacement form: CG + GAMG with the rigid-body near-nullspace."""
+        eps = self._eps
+        u, v = ufl.TrialFunction(self.S), ufl.TestFunction(self.S)
+        a = (2 * self.G * ufl.inner(eps(u), eps(v)) + self.lam * ufl.div(u) * ufl.div(v)) * ufl.dx
+        self.a = fem.form(a)
+        self.A = assemble_matrix(self.a, bcs=self.bcs)
+        self.A.assemble()
+        self.nullspace, self._ns_basis = rigid_body_modes(self.S)
+        self.A.setNearNullSpace(self.nullspace)
+        ksp = self.ksp = PETSc.KSP().create(self.comm)
+        ksp.setOptionsPrefix("solid_")
+        ksp.setOperators(self.A)
+        ksp.setType("cg")
+        _defaults("solid_", AMG_OPTIONS)
+        self._finish_krylov(ksp)
+        self.b = self.A.createVecLeft()
+        self.x = self.sol.x.petsc_vec
+        self._from = None
+
+    def _setup_minres(self):
+        """Mixed form: MINRES, block-diagonal preconditioner diag(GAMG(A), Jacobi((1/2G + 1/lambda) M_p))."""
+        eps = self._eps
+        V, umap = self.S.sub(0).collapse()
+        Q, pmap = self.S.sub(1).collapse()
+        self.V, self.Q = V, Q
+        u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+        p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
+        il = fem.Constant(self.msh, PETSc.ScalarType(self.inv_lam))
+        forms = [[fem.form(2 * self.G * ufl.inner(eps(u), eps(v)) * ufl.dx), fem.form(-p * ufl.div(v) * ufl.dx)],
+                 [fem.form(-q * ufl.div(u) * ufl.dx), fem.form(-il * p * q * ufl.dx)]]
+        self.a = forms
+        bcs_V = self._bcs(V)
+        self.A = assemble_matrix_nest(forms, bcs=bcs_V)
+        self.A.assemble()
+        Auu = self.A.getNestSubMatrix(0, 0)
+        self.nullspace, self._ns_basis = rigid_body_modes(V)
+        Auu.setNearNullSpace(self.nullspace)
+        scale = fem.Constant(self.msh, PETSc.ScalarType(1.0 / (2 * self.G) + self.inv_lam))
+        self.Mp = assemble_matrix(fem.form(scale * p * q * ufl.dx))
+        self.Mp.assemble()
+        self.P = PETSc.Mat().createNest([[Auu, None], [None, self.Mp]], comm=self.comm)
+        self.P.assemble()
+        ksp = self.ksp = PETSc.KSP().create(self.comm)
+        ksp.setOptionsPrefix("solid_")  # before the splits: their sub-solvers take solid_fieldsplit_u_, ..._p_
+        ksp.setOperators(self.A, self.P)
+        ksp.setType("minres")
+        pc = ksp.getPC()
+        pc.setType("fieldsplit")
+        isu, isp = self.P.getNestISs()[0]
+        isu.compose("nearnullspace", self.nullspace)
+        pc.setFieldSplitIS(("u", isu), ("p", isp))
+        pc.setFieldSplitType(PETSc.PC.CompositeType.ADDITIVE)
+        lo, hi = (0.125, 3.375) if self.fdim == 2 else (0.25, 2.25)
+        _defaults("solid_fieldsplit_u_", dict(ksp_type="preonly", **AMG_OPTIONS))
+        # M_p^-1 by a fixed number of Chebyshev-Jacobi steps (a fixed linear operator, as MINRES
+        # needs): D^-1 M_p of Q1 has its spectrum in [1/8, 27/8] on hexahedra ([1/4, 9/4] on
+        # quadrilaterals), whatever the cells' aspect ratio
+        _defaults("solid_fieldsplit_p_", dict(ksp_type="chebyshev", ksp_max_it=str(PRESSURE_CHEBYSHEV_STEPS),
+                                              ksp_norm_type="none", pc_type="jacobi",
+                                              ksp_chebyshev_eigenvalues=f"{0.95 * lo},{1.05 * hi}"))
+        self._finish_krylov(ksp)
+        # a plain vector in the nest's layout: [owned u dofs (V's order) | owned p dofs]
+        nu_loc = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
+        np_loc = Q.dofmap.index_map.size_local
+        self.b = PETSc.Vec().createMPI((nu_loc + np_loc, PETSc.DETERMINE), comm=self.comm)
+        self.x = self.b.duplicate()
+        self.x.zeroEntries()
+        umap, pmap = np.asarray(umap), np.asarray(pmap)
+        # owned V and Q dofs are owned dofs of S (dolfinx's collapse keeps the owners)
+        self._from = np.concatenate([umap[:nu_loc], pmap[:np_loc]])  # plain position -> S local dof
+
+    def _finish_krylov(self, ksp):
+        ksp.setTolerances(rtol=self.rtol, atol=0.0, max_it=self.max_it)
+        ksp.setInitialGuessNonzero(True)  # from the previous load's solution: the coupling's loads differ little
+        ksp.setFromOptions()
+        t0 = time.perf_counter()
+        ksp.setUp()  # the multigrid hierarchy, once
+        self.stats["pc_setup_s"] = time.perf_counter() - t0
+        self.stats["ksp"] = ksp.getType()
+
+    # ------------------------------------------------------------ use
     @property
     def displacement(self):
         """The displacement part of the solution (a view: no copy)."""
@@ -107,14 +325,35 @@ class Solid:
         return self.S.dofmap.index_map.size_global * self.S.dofmap.index_map_bs
 
     def solve(self, owned_dofs: np.ndarray, forces: np.ndarray):
-        """Displacement under nodal forces ``forces`` at the owned dofs ``owned_dofs``."""
-        self.b.zeroEntries()
-        arr = self.b.getArray()
-        arr[owned_dofs] = forces
-        n_owned = arr.size
-        bcd = self.bc_dofs[self.bc_dofs < n_owned]
-        arr[bcd] = 0.0
-        self.b.setArray(arr)
-        self.ksp.solve(self.b, self.sol.x.petsc_vec)
+        """Displacement under nodal forces ``forces`` at the owned dofs ``owned_dofs``
+        (local indices of the owned dofs of ``S``). RuntimeError (every rank) if an
+        iterative solve does not converge."""
+        t0 = time.perf_counter()
+        n_owned = self.S.dofmap.index_map.size_local * self.S.dofmap.index_map_bs
+        load = np.zeros(n_owned)
+        load[owned_dofs] = forces
+        load[self.bc_dofs[self.bc_dofs < n_owned]] = 0.0
+        if self._from is None:
+            self.b.getArray()[:] = load
+        else:
+            self.b.getArray()[:] = load[self._from]
+        self.ksp.solve(self.b, self.x)
+        if self.solver == "iterative":
+            self._check(self.ksp)
+            if self._from is not None:
+                self.sol.x.array[self._from] = self.x.getArray(readonly=True)
         self.sol.x.scatter_forward()
+        self.stats["solve_s"].append(time.perf_counter() - t0)
         return self.sol
+
+    def _check(self, ksp):
+        reason = ksp.getConvergedReason()
+        its = ksp.getIterationNumber()
+        self.stats["iterations"].append(its)
+        if reason < 0:
+            res = ksp.getResidualNorm()
+            raise RuntimeError(
+                f"layer solve ({ksp.getType()}, {self.formulation} form) did not converge: "
+                f"{_REASONS.get(reason, reason)} after {its} iterations (residual {res:.3e}; asked for "
+                f"rtol {self.rtol:g}, max_it {self.max_it}); use the direct layer solver "
+                f"(--layer-solver direct) or a larger layer_rtol")

@@ -53,6 +53,30 @@ def dofs(scene, level=None) -> dict:
     return dict(fluid=fl, solid=so, cells_fluid=cf, cells_solid=cs)
 
 
+AUTO_ITERATIVE_SOLID_DOFS = 100_000
+LAYER_SOLVERS = ("direct", "iterative", "auto")
+
+
+def auto_layer_solver(dimension: int, solid_dofs: int) -> str:
+    """The layer solver that ``"auto"`` stands for: ``"iterative"`` (MINRES/CG with
+    multigrid, memory linear in the unknowns) for a 3D layer of at least
+    AUTO_ITERATIVE_SOLID_DOFS unknowns, else ``"direct"`` (MUMPS LU: faster on
+    small layers and on every 2D one)."""
+    return "iterative" if dimension == 3 and solid_dofs >= AUTO_ITERATIVE_SOLID_DOFS else "direct"
+
+
+def layer_solver_for(scene, level=None, choice: str | None = None) -> str:
+    """``choice`` (default: the scene's ``[solver] layer_solver``, else "auto") with
+    "auto" resolved by :func:`auto_layer_solver` on the level's unknowns."""
+    if choice is None:
+        choice = getattr(scene.solver, "layer_solver", None) or "auto"
+    if choice not in LAYER_SOLVERS:
+        raise ValueError(f"layer solver must be one of {', '.join(LAYER_SOLVERS)}; got {choice!r}")
+    if choice == "auto":
+        return auto_layer_solver(scene.dimension, dofs(scene, level)["solid"])
+    return choice
+
+
 def solve_estimate_mb(scene, level=None, ranks: int = 1) -> float:
     """Peak resident memory (MB, summed over ranks) of ``ehd3d run`` at ``level``."""
     d = dofs(scene, level)
