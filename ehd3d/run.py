@@ -306,12 +306,13 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
                 dofs=dict(fluid=pb.fluid.dofs, solid=pb.solid.dofs),
                 cells=geom.info.get("cells"), unit="mm (solver), SI in this file unless stated",
                 p0_Pa=phys.p0, flux=phys.flux, beta=scene.beta, phi0=design.phi0, p0_bar=design.p0_bar,
-                boundary=dict(layer_ends=phys.layer_ends, layer_sides=phys.layer_sides if scene.dimension == 3 else None,
-                              fluid_sides="no-slip" if scene.dimension == 3 else None,
-                              bottom="navier-slip" if phys.slip else "no-slip"),
+                boundary=dict(layer_ends=phys.layer_ends, bottom="navier-slip" if phys.slip else "no-slip",
+                              **(dict(layer_sides=phys.layer_sides, fluid_sides="no-slip")
+                                 if scene.dimension == 3 else {})),
                 coupling=dict(method=sv.coupling, tolerance=sv.tolerance, iterations=len(history),
                               history=history),
                 fluid_model=phys.fluid_model, layer_solver=phys.layer_solver,
+                left_out_terms=(pb.fluid.stats or {}).get("estimates"),
                 layer_stats=getattr(pb.solid, "stats", None),
                 fluid_stats=pb.fluid.stats, overrides=ov, material=dict(E=phys.E, nu=phys.nu),
                 memory_estimate_mb=est_mb, converged=error is None, error=error)
@@ -374,14 +375,31 @@ def _write_fields(pb, out: Path, comm):
     comm.barrier()
     gdim = pb.gdim
     fl = pb.fluid
+    if pb.phys.fluid_model == "lubrication":
+        fl.write_fields(fields / "fluid.bp")  # the film: pressure and gap on the interface plane
+    else:
+        _write_flow(fl, fields / "fluid.bp", gdim, comm)
+    _write_layer(pb, fields / "solid.bp", gdim, comm)
+
+
+def _write_flow(fl, path: Path, gdim, comm):
+    """VTX file of the velocity and pressure on the deformed fluid mesh."""
+    from dolfinx import fem
+    from dolfinx.io import VTXWriter
     V1 = fem.functionspace(fl.msh, ("Lagrange", 1, (gdim,)))
     Q1 = fem.functionspace(fl.msh, ("Lagrange", 1))
     u = fem.Function(V1, name="velocity_mm_per_s")
     p = fem.Function(Q1, name="pressure_Pa")
     u.interpolate(fl.w.sub(0))
     p.interpolate(fl.w.sub(1))
-    with VTXWriter(comm, str(fields / "fluid.bp"), [u, p], engine="BP4") as w:
+    with VTXWriter(comm, str(path), [u, p], engine="BP4") as w:
         w.write(0.0)
+
+
+def _write_layer(pb, path: Path, gdim, comm):
+    """VTX file of the layer's displacement on its deformed configuration."""
+    from dolfinx import fem
+    from dolfinx.io import VTXWriter
     S1 = pb.S1
     d = fem.Function(S1, name="displacement_mm")
     d.interpolate(pb.solid.displacement)
@@ -391,7 +409,7 @@ def _write_fields(pb, out: Path, comm):
     dv = fem.Function(fem.functionspace(pb.smesh, ("Lagrange", 1, (gdim,))))
     dv.interpolate(d)
     X[:, :gdim] += _nodal(pb.smesh, dv)
-    with VTXWriter(comm, str(fields / "solid.bp"), [d], engine="BP4") as w:
+    with VTXWriter(comm, str(path), [d], engine="BP4") as w:
         w.write(0.0)
     X[:] = X0
     comm.barrier()
