@@ -16,6 +16,14 @@ Coupling (partitioned, Dirichlet-Neumann on the interface displacement d):
 5. IQN-ILS (or Aitken) gives the next d from (d, d_out); stop when
    |d_out - d| / |d_out| < tolerance.
 
+Continuation in the flow rate (:meth:`FSIProblem.solve_continued`, ``[solver]
+flow_steps``): the coupled problem at Q/n, 2Q/n, ..., Q, each step started from
+the previous converged state extrapolated linearly in the flow rate; "auto"
+(flow_steps = 0) solves at Q directly and, if that coupling fails (diverges,
+stalls or the fluid's Newton fails), retries with 4 and then 16 steps. Far from
+the design flow the gap is far from 1 and the fixed-point map strongly
+nonlinear; the steps keep each coupling solve near its answer.
+
 Started from the reduced model's interface displacement this needs a handful of
 iterations; every iteration prints one line (rank 0).
 
@@ -231,6 +239,76 @@ class FSIProblem:
         self.times["fluid_s"] = self.times.get("fluid_s", 0.0) + t1 - t0
         self.times["solid_and_transfer_s"] = self.times.get("solid_and_transfer_s", 0.0) + t2 - t1
         return d_out, its
+
+    # ------------------------------------------------------------ continuation
+    def set_flux(self, flux):
+        """The flux target of the fluid (Navier-Stokes/Stokes) or of the film (phys.flux)."""
+        self.phys.flux = float(flux)
+        if hasattr(self.fluid, "flux_target"):
+            self.fluid.flux_target = float(flux)
+
+    AUTO_FLOW_STEPS = (1, 4, 16)
+
+    def solve_continued(self, d0=None, p_in0=None, *, flow_steps=1, **kw):
+        """:meth:`solve` with continuation in the flow rate: ``flow_steps`` n >= 1 solves at
+        Q k/n, k = 1..n, each from the previous state (the first from d0 and p_in0, the guess
+        at Q, scaled by 1/n); 0 ("auto") tries 1, 4 and 16 steps in turn while the coupling
+        fails. The history's entries carry ``flow_fraction``; Result.times["flow_steps"] is
+        the number of steps used. A failure raises CouplingError naming every attempt."""
+        Q = float(self.phys.flux)
+        tries = self.AUTO_FLOW_STEPS if flow_steps == 0 else (int(flow_steps),)
+        errors, history = [], []
+        for n in tries:
+            try:
+                res = self._continuation(d0, p_in0, n, Q, history, kw)
+                res.times["flow_steps"] = n
+                res.times["flow_attempts"] = errors + [f"{n} flow step(s): converged"]
+                return res
+            except CouplingError as exc:
+                errors.append(f"{n} flow step(s): {exc}")
+                if len(tries) > 1 and n != tries[-1]:
+                    self.log(f"coupling: {n} flow step(s) failed ({exc}); retrying with continuation in "
+                             f"{tries[tries.index(n) + 1]} steps")
+            finally:
+                self.set_flux(Q)
+        raise CouplingError("; ".join(errors) if len(errors) > 1 else errors[0], history)
+
+    def _continuation(self, d0, p_in0, n, Q, history, kw):
+        p0 = self.phys.p0
+        d0 = None if d0 is None else np.asarray(d0, dtype=float)
+        prev = [(0.0, None if d0 is None else np.zeros_like(d0), p0)]  # (fraction, d, p_in) converged
+        its = 0
+        for k in range(1, n + 1):
+            f = k / n
+            if k == 1:
+                d = None if d0 is None else d0 * f
+                p = None if p_in0 is None else p0 + (p_in0 - p0) * f
+            else:  # linear extrapolation in the flow rate from the last two states
+                (fa, da, pa), (fb, db, pb_) = prev[-2], prev[-1]
+                t = (f - fb) / (fb - fa)
+                d = db + t * (db - da) if da is not None else db * (f / fb)
+                p = pb_ + t * (pb_ - pa)
+            self.set_flux(Q * f)
+            if n > 1:
+                self.log(f"coupling: flow step {k}/{n}: flow rate {f:.4g} Q")
+            try:
+                res = self.solve(d, p, **kw)
+            except RuntimeError as exc:  # CouplingError, or the fluid's Newton / the layer's solver
+                exc.history = list(getattr(exc, "history", []))
+                for h in exc.history:
+                    h.update(flow_steps=n, flow_fraction=f)
+                history.extend(exc.history)
+                if n > 1:
+                    raise CouplingError(f"at flow step {k}/{n} (flow rate {f:.4g} Q): {exc}", history) from None
+                raise CouplingError(str(exc), history) from None
+            for h in res.history:
+                h.update(flow_steps=n, flow_fraction=f, iteration=its + h["iteration"])
+            its += res.iterations
+            history.extend(res.history)
+            prev.append((f, res.d_if.copy(), res.p_in))
+        res.iterations = its
+        res.history = list(history)
+        return res
 
     # ------------------------------------------------------------ solve
     def solve(self, d0=None, p_in0=None, *, tolerance=1e-8, max_iterations=30, coupling="iqn-ils"):

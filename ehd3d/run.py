@@ -293,7 +293,8 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
     sv = scene.solver
     result, error = None, None
     try:
-        result = pb.solve(d0, p_in0, tolerance=sv.tolerance, max_iterations=sv.max_iterations, coupling=sv.coupling)
+        result = pb.solve_continued(d0, p_in0, flow_steps=sv.flow_steps, tolerance=sv.tolerance,
+                                    max_iterations=sv.max_iterations, coupling=sv.coupling)
         history = result.history
     except (CouplingError, RuntimeError) as exc:  # both raised on every rank (global norms)
         error = str(exc)
@@ -301,6 +302,14 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
         log(f"ehd3d: FAILED: {error}")
     times["coupling_s"] = time.perf_counter() - t0
     times.update({f"phase_{k}": v for k, v in pb.times.items()})
+    strain = _layer_strain(pb, comm)
+    if strain.get("beyond_linear"):
+        msg = (f"the layer's largest strain is {100 * strain['max']:.3g} % (> {100 * STRAIN_LIMIT:g} %): beyond "
+               f"linear elasticity's validity, so the linear model is not the physics here")
+        if error is not None:  # a converged run keeps converged; the warning is in layer_strain
+            error = f"{error}; {msg}"
+        strain["message"] = msg
+        log(f"ehd3d: WARNING: {msg}")
     info = dict(scene=scene.to_dict(), scene_file=str(scene_path), level=level, versions=_versions(),
                 git_commit=_git_commit(), ranks=comm.size,
                 dofs=dict(fluid=pb.fluid.dofs, solid=pb.solid.dofs),
@@ -310,7 +319,11 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
                               **(dict(layer_sides=phys.layer_sides, fluid_sides="no-slip")
                                  if scene.dimension == 3 else {})),
                 coupling=dict(method=sv.coupling, tolerance=sv.tolerance, iterations=len(history),
+                              flow_steps_setting=sv.flow_steps,
+                              flow_steps=None if result is None else result.times.get("flow_steps"),
+                              attempts=None if result is None else result.times.get("flow_attempts"),
                               history=history),
+                layer_strain=strain, thin_spots=geom.info.get("clamped"),
                 fluid_model=phys.fluid_model, layer_solver=phys.layer_solver,
                 left_out_terms=(pb.fluid.stats or {}).get("estimates"),
                 layer_stats=getattr(pb.solid, "stats", None),
@@ -328,6 +341,38 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
     info["times_s"] = times
     info["wall_time_s"] = time.perf_counter() - t_start
     return info
+
+
+STRAIN_LIMIT = 0.1  # beyond ~10 % strain linear elasticity (small strain, Hooke) is not the physics
+
+
+def _layer_strain(pb, comm):
+    """The largest principal strain magnitude of the layer's last displacement (at the Q2
+    nodes of each cell: a DG2 interpolant of eps(u)), where it sits, and whether it is beyond
+    linear elasticity's validity (> STRAIN_LIMIT). For a failed run: the last iterate's."""
+    import ufl
+    from dolfinx import fem
+    from mpi4py import MPI
+    try:
+        u = pb.solid.displacement
+        msh = pb.smesh
+        g = msh.geometry.dim
+        T = fem.functionspace(msh, ("DG", 2, (g, g)))
+        e = fem.Function(T)
+        e.interpolate(fem.Expression(ufl.sym(ufl.grad(u)), T.element.interpolation_points()))
+        E = e.x.array.reshape(-1, g, g)
+        lam = np.abs(np.linalg.eigvalsh(E)).max(axis=1) if E.shape[0] else np.zeros(0)
+        loc = float(lam.max()) if lam.size else 0.0
+        xs = T.tabulate_dof_coordinates()[:, :g]
+        where = xs[int(np.argmax(lam))].tolist() if lam.size else None
+        m = comm.allreduce(loc, op=MPI.MAX)
+        owner = comm.allreduce(comm.rank if loc == m else comm.size, op=MPI.MIN)
+        where = comm.bcast(where, root=owner)
+        return dict(max=m, at_mm=where, beyond_linear=bool(m > STRAIN_LIMIT),
+                    note=f"largest |principal strain| of the layer; above {STRAIN_LIMIT:g} linear elasticity "
+                    "(small strain) is not the physics: the answer is the linear model's, not the layer's")
+    except Exception as exc:  # a diagnostic: never the reason a run fails
+        return dict(max=None, error=f"{type(exc).__name__}: {exc}")
 
 
 def _write_outputs(scene, pb, result, red, out: Path, info, comm):

@@ -45,6 +45,8 @@ scene, so a scene holds only what its case needs)::
     max_iterations = 30        # [30] >= 1
     layer_solver = "auto"      # ["auto"] | "direct" (MUMPS LU) | "iterative" (Krylov + AMG); auto picks by size
     layer_rtol = 1e-10         # [1e-10] relative residual of the iterative layer solve, in (0, 1e-4]
+    flow_steps = 0             # [0] continuation in the flow rate (Q/n, 2Q/n, ..., Q, each from the last
+                               # state): 0 = auto (one step; if the coupling fails, 4, then 16 steps); n in [1, 1000]
 
     [output]                   # read by ehd3d
     fields = true              # [true] write velocity, pressure, displacement
@@ -172,6 +174,7 @@ class SolverSpec:
     max_iterations: int = 30
     layer_solver: str = "auto"
     layer_rtol: float = 1e-10
+    flow_steps: int = 0  # continuation in the flow rate: 0 = auto (one step; on failure 4, then 16), n = n steps
 
 
 @dataclass(frozen=True)
@@ -531,7 +534,8 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
                         tolerance=r.take("tolerance", float, 1e-8, lo=0.0, lo_open=True, hi=1.0, hi_open=True),
                         max_iterations=r.take("max_iterations", int, 30, lo=1),
                         layer_solver=r.take("layer_solver", str, "auto", allowed=LAYER_SOLVERS),
-                        layer_rtol=r.take("layer_rtol", float, 1e-10, lo=0.0, lo_open=True, hi=1e-4))
+                        layer_rtol=r.take("layer_rtol", float, 1e-10, lo=0.0, lo_open=True, hi=1e-4),
+                        flow_steps=r.take("flow_steps", int, 0, lo=0, hi=1000))
     r.done()
 
     r = sect["output"]
