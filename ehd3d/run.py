@@ -304,7 +304,7 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
     times.update({f"phase_{k}": v for k, v in pb.times.items()})
     strain = _layer_strain(pb, comm)
     if strain.get("beyond_linear"):
-        msg = (f"the layer's largest strain is {100 * strain['max']:.3g} % (> {100 * STRAIN_LIMIT:g} %): beyond "
+        msg = (f"the layer's largest strain is {100 * strain['interior_max']:.3g} % (> {100 * STRAIN_LIMIT:g} %): beyond "
                f"linear elasticity's validity, so the linear model is not the physics here")
         if error is not None:  # a converged run keeps converged; the warning is in layer_strain
             error = f"{error}; {msg}"
@@ -362,15 +362,27 @@ def _layer_strain(pb, comm):
         e.interpolate(fem.Expression(ufl.sym(ufl.grad(u)), T.element.interpolation_points()))
         E = e.x.array.reshape(-1, g, g)
         lam = np.abs(np.linalg.eigvalsh(E)).max(axis=1) if E.shape[0] else np.zeros(0)
-        loc = float(lam.max()) if lam.size else 0.0
         xs = T.tabulate_dof_coordinates()[:, :g]
-        where = xs[int(np.argmax(lam))].tolist() if lam.size else None
-        m = comm.allreduce(loc, op=MPI.MAX)
-        owner = comm.allreduce(comm.rank if loc == m else comm.size, op=MPI.MIN)
-        where = comm.bcast(where, root=owner)
-        return dict(max=m, at_mm=where, beyond_linear=bool(m > STRAIN_LIMIT),
-                    note=f"largest |principal strain| of the layer; above {STRAIN_LIMIT:g} linear elasticity "
-                    "(small strain) is not the physics: the answer is the linear model's, not the layer's")
+        ph = pb.phys
+        inner = np.abs(xs[:, 0]) < 0.98 * ph.L  # away from the layer's ends (and, in 3D, its sides)
+        if g == 3:
+            inner &= (np.abs(xs[:, 2]) < 0.98 * ph.W)
+
+        def top(mask):
+            loc = float(lam[mask].max()) if mask.any() else -1.0
+            where = xs[mask][int(np.argmax(lam[mask]))].tolist() if mask.any() else None
+            m = comm.allreduce(loc, op=MPI.MAX)
+            owner = comm.allreduce(comm.rank if loc == m else comm.size, op=MPI.MIN)
+            return m, comm.bcast(where, root=owner)
+
+        m, where = top(np.ones(lam.size, dtype=bool))
+        mi, where_i = top(inner)
+        return dict(max=m, at_mm=where, interior_max=mi, interior_at_mm=where_i,
+                    beyond_linear=bool(mi > STRAIN_LIMIT),
+                    note=f"largest |principal strain| of the layer (max: anywhere, with the corners where the "
+                    "ends and sides meet the clamped platform, singular and mesh-dependent; interior_max: "
+                    "|x| < 0.98 L and |z| < 0.98 W); above {STRAIN_LIMIT:g} (interior) linear elasticity "
+                    "(small strain) is not the physics: the answer is then the linear model's, not the layer's")
     except Exception as exc:  # a diagnostic: never the reason a run fails
         return dict(max=None, error=f"{type(exc).__name__}: {exc}")
 

@@ -25,9 +25,16 @@ It writes ``validation/report.md`` with the table, ``validation/gap_midplane.png
 (gap curves per case, as the paper's appendix figure, with the span-wise gaps
 as insets), ``validation/work_precision.png`` (error against run time for the
 3D levels and the reduced model) and ``validation/summary.json``. The
-stability sweep (fig3b, Table I, W = L, medium level) adds nu = 0.499, the
-thin-spot floor at 0.5 % and 2 %, and twice the design flow rate, each with
-its numbers or its recorded failure.
+stability sweep (``STABILITY``) runs stiff and extreme cases, each with its
+numbers (iterations, the layer's max strain, the gap against the reduced model,
+and with two levels a mesh study) or its recorded failure and why: nu = 0.499,
+0.4999 and 0.5 (the mixed form with 1/lambda = 0), the thin-spot floor at
+0.5 %, 2 % and 10 % (above fig3b's thinnest point, 5.2 % of the largest: the
+layer is lifted to the floor there and run.json says where), 2, 10 and 100
+times the design flow rate (100 x needs continuation in the flow rate: the
+run retries with it when the direct coupling diverges), the paper's slip
+cases fig2a and fig3a (b/H up to 10) in 2D and 3D (scenes/stability/), and a
+very narrow channel W = L/100.
 """
 from __future__ import annotations
 
@@ -45,8 +52,23 @@ from ehd_reduced._io import save_figure, write_text
 
 ROOT = Path(__file__).resolve().parents[1]
 APPENDIX = tuple(f"{c}-{t}-{w}" for c in ("fig3b", "fig6a") for t in ("table1", "table2") for w in ("wL", "wL10", "2d"))
-STABILITY = (("nu=0.499", ["--nu", "0.499"]), ("thin floor 0.5 %", ["--thin-floor", "0.005"]),
-             ("thin floor 2 %", ["--thin-floor", "0.02"]), ("2 x design flow rate", ["--flow-factor", "2"]))
+# The stability sweep: (variant, scene under scenes/, levels, extra `ehd3d run` options). One level
+# is a single run; two levels are a mesh study (the change of the midplane gap between them). The
+# first four are the sweep of issue 10 item 2; the rest the stiff and extreme cases of item 4.
+STABILITY = (("nu=0.499", "fig3b-table1-wL", ("medium",), ["--nu", "0.499"]),
+             ("thin floor 0.5 %", "fig3b-table1-wL", ("medium",), ["--thin-floor", "0.005"]),
+             ("thin floor 2 %", "fig3b-table1-wL", ("medium",), ["--thin-floor", "0.02"]),
+             ("2 x design flow rate", "fig3b-table1-wL", ("medium",), ["--flow-factor", "2"]),
+             ("nu=0.4999", "fig3b-table1-wL", ("coarse", "medium"), ["--nu", "0.4999"]),
+             ("nu=0.5 (mixed form, 1/lambda = 0)", "fig3b-table1-wL", ("coarse", "medium"), ["--nu", "0.5"]),
+             ("10 x design flow rate", "fig3b-table1-wL", ("coarse", "medium"), ["--flow-factor", "10"]),
+             ("100 x design flow rate", "fig3b-table1-2d", ("medium", "fine"), ["--flow-factor", "100"]),
+             ("100 x design flow rate", "fig3b-table1-wL", ("medium",), ["--flow-factor", "100"]),
+             ("slip fig2a (b/H up to 10)", "stability/fig2a-table1-2d", ("medium", "fine"), []),
+             ("slip fig3a (two patches, b/H up to 10)", "stability/fig3a-table1-2d", ("medium", "fine"), []),
+             ("slip fig3a (two patches, b/H up to 10)", "stability/fig3a-table1-wL", ("coarse", "medium"), []),
+             ("narrow channel W = L/100", "stability/fig3b-table1-wL100", ("coarse", "medium"), []),
+             ("thinnest point below the floor (10 %)", "fig3b-table1-wL", ("coarse", "medium"), ["--thin-floor", "0.1"]))
 SENSITIVITY = (("fig3b-table1-2d", "medium", "layer ends free", ["--layer-ends", "free"]),
                ("fig3b-table1-2d", "medium", "layer ends clamped", ["--layer-ends", "clamped"]),
                ("fig3b-table1-wL", "medium", "layer sides clamped", ["--layer-sides", "clamped"]),
@@ -147,6 +169,43 @@ def analyse(name, runs, levels):
     return res
 
 
+def _slug(label):
+    keep = "".join(c if c.isalnum() or c in ".-" else "-" for c in label.split(" (")[0].replace("%", "pc"))
+    return "-".join(p for p in keep.replace(".", "p").split("-") if p)
+
+
+def stability_row(label, scene, runs):
+    """One row of the stability sweep from its runs (level -> (dir, info)): the finest
+    converged level's numbers and, with two converged levels, the mesh study (max change of
+    the midplane gap between them, on the coarser one's nodes, relative to the largest gap)."""
+    levels = list(runs)
+    info = runs[levels[-1]][1]
+    row = dict(variant=label, scene=scene, levels=levels, info=info,
+               converged={lv: bool(i.get("converged")) for lv, (_, i) in runs.items()})
+    ok = [lv for lv in levels if runs[lv][1].get("converged")]
+    if len(ok) == 2:
+        a = _read_csv(runs[ok[0]][0] / "gap_midplane.csv")
+        b = _read_csv(runs[ok[1]][0] / "gap_midplane.csv")
+        dg = np.abs(np.interp(a["x"], b["x"], b["gap_3d"]) - a["gap_3d"])
+        row["mesh_change"] = float(dg.max() / np.abs(b["gap_3d"]).max())
+    return row
+
+
+def _notes(info):
+    out = []
+    c = info.get("coupling") or {}
+    if (c.get("flow_steps") or 1) > 1:
+        out.append(f"continuation in {c['flow_steps']} flow steps")
+    t = info.get("thin_spots") or {}
+    if t.get("count"):
+        out.append(f"{t['count']} node(s) lifted to the floor {t['floor']:.3g} {t.get('unit', '')} "
+                   f"(thinnest {t['min_raw_thickness']:.3g})")
+    s = info.get("layer_strain") or {}
+    if s.get("beyond_linear"):
+        out.append("strain beyond linear elasticity (> 10 %): the linear model is not the physics")
+    return "; ".join(out)
+
+
 def _atomic(path: Path, text: str | None = None, fig=None):
     if fig is not None:
         save_figure(fig, path)
@@ -160,7 +219,7 @@ def _fmt(v, f="{:.2e}"):
 
 def reused_note(results, stability):
     n = sum(1 for r in results for lv in r["levels"].values() if lv.get("reused"))
-    n += sum(1 for _, i in stability if i.get("reused"))
+    n += sum(1 for row in stability if row["info"].get("reused"))
     return "" if n == 0 else f" for this invocation, which reused {n} converged runs of an earlier one (their wall times are their own)"
 
 
@@ -190,13 +249,24 @@ def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
         lines.append(f"| {r['scene']} | {p} | {_fmt(gmax and 100 * gmax, '{:.3f} %')} | {r['diff_max']:.2e} "
                      f"({r['x_of_diff_max']:.2f}) | {r['diff_l2']:.2e} | {within} | {span} | {walls} | {dofs} | {its} | "
                      f"{_fmt(fin and fin['peak_mb'], '{:.0f}')} | {_fmt(r.get('reduced_time_s') and 1e3 * r['reduced_time_s'], '{:.1f}')} |")
-    lines += ["", "## Stability sweep (fig3b, Table I, W = L, medium level)", "",
-              "| variant | converged | iterations | gap reduced - 3D, max | wall (s) | reason |", "|---|---|---|---|---|---|"]
-    for name, info in stability:
+    lines += ["", "## Stability sweep: stiff and extreme cases", "",
+              "Each case at the level(s) shown; with two levels, `mesh change` is the max change of the midplane gap "
+              "between them (relative to the largest gap), the other numbers are the finer level's. `max strain` is the "
+              "layer's largest principal strain away from its ends and sides (|x| < 0.98 L, |z| < 0.98 W), in brackets anywhere "
+              "(the corners at the clamped platform are singular: mesh-dependent); linear elasticity is not the physics "
+              "above ~10 %.", "",
+              "| variant | scene | levels | converged | iterations | max strain (with corners) | gap reduced - 3D, max | mesh change | "
+              "wall (s) | notes | reason |", "|" + "---|" * 11]
+    for row in stability:
+        info = row["info"]
         gd = (info.get("gap_difference") or {}).get("max")
-        lines.append(f"| {name} | {'yes' if info.get('converged') else 'no'} | "
-                     f"{info.get('coupling', {}).get('iterations', '–')} | {_fmt(gd)} | "
-                     f"{_fmt(info.get('wall_time_s'), '{:.1f}')} | {info.get('error') or ''} |")
+        st = (info.get("layer_strain") or {}).get("interior_max")
+        sc = (info.get("layer_strain") or {}).get("max")
+        conv = " / ".join("yes" if v else "no" for v in row["converged"].values())
+        lines.append(f"| {row['variant']} | {row['scene']} | {' / '.join(row['levels'])} | {conv} | "
+                     f"{(info.get('coupling') or {}).get('iterations', '–')} | {_fmt(st and 100 * st, '{:.2g} %')} ({_fmt(sc and 100 * sc, '{:.2g} %')}) | "
+                     f"{_fmt(gd)} | {_fmt(row.get('mesh_change'), '{:.1e}')} | "
+                     f"{_fmt(info.get('wall_time_s'), '{:.1f}')} | {_notes(info)} | {info.get('error') or ''} |")
     lines += ["", "## Boundary-condition sensitivity (DESIGN.md section 4; defaults: rollers at the layer ends, free sides)", "",
               "| scene | level | variant | converged | gap reduced - 3D, max | L2 | wall (s) | reason |",
               "|---|---|---|---|---|---|---|---|"]
@@ -369,10 +439,12 @@ def _validate(args, scenes, out: Path, target: Path):
         results.append(analyse(name, runs, args.levels))
     stability, sensitivity = [], []
     if not args.no_stability:
-        base = ROOT / "scenes" / "fig3b-table1-wL.toml"
-        for label, extra in STABILITY:
-            rel = "stability-" + label.replace(" ", "-").replace("=", "").replace("%", "pc").replace(".", "p")
-            stability.append((label, run(base, "medium", rel, extra)))
+        for label, scene, levels, extra in STABILITY:
+            runs = {}
+            for lv in levels:
+                rel = f"stability-{_slug(label)}-{scene.split('/')[-1]}-{lv}"
+                runs[lv] = (out / "runs" / rel, run(ROOT / "scenes" / f"{scene}.toml", lv, rel, extra))
+            stability.append(stability_row(label, scene, runs))
         names = [s.stem for s in scenes]
         for scene, level, label, extra in SENSITIVITY:
             if scene not in names:
@@ -382,7 +454,7 @@ def _validate(args, scenes, out: Path, target: Path):
     total = time.perf_counter() - t0
     plots(results, out)
     text = report(results, stability, sensitivity, args.levels, args.ranks, total, out)
-    _atomic(out / "summary.json", json.dumps(dict(results=results, stability=[(n, i) for n, i in stability],
+    _atomic(out / "summary.json", json.dumps(dict(results=results, stability=stability,
                                                   sensitivity=[(s, lv, n, i) for s, lv, n, i in sensitivity],
                                                   total_s=total), indent=1, default=float))
     print(text)
