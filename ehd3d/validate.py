@@ -100,7 +100,9 @@ def _run(scene, level, out, ranks, extra=(), reuse=False):
     if (out / "run.json").exists():
         info = json.loads((out / "run.json").read_text())
     else:
-        info = dict(converged=False, error=f"no run.json (exit {r.returncode}): {r.stderr.strip()[-500:]}")
+        err = r.stderr.strip()
+        why = next((ln for ln in reversed(err.splitlines()) if ln.startswith("error:")), err[-500:])
+        info = dict(converged=False, error=f"no run.json (exit {r.returncode}): {why}")
     info["subprocess_wall_s"] = time.perf_counter() - t0
     print(f"validate:   {'converged' if info.get('converged') else 'FAILED: ' + str(info.get('error'))} "
           f"({info['subprocess_wall_s']:.1f} s)", flush=True)
@@ -191,6 +193,11 @@ def stability_row(label, scene, runs):
     return row
 
 
+def _cell(text):
+    """Text for one table cell: one line, no column separators."""
+    return "" if not text else " ".join(str(text).split()).replace("|", "/")
+
+
 def _notes(info):
     out = []
     c = info.get("coupling") or {}
@@ -266,7 +273,7 @@ def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
         lines.append(f"| {row['variant']} | {row['scene']} | {' / '.join(row['levels'])} | {conv} | "
                      f"{(info.get('coupling') or {}).get('iterations', '–')} | {_fmt(st and 100 * st, '{:.2g} %')} ({_fmt(sc and 100 * sc, '{:.2g} %')}) | "
                      f"{_fmt(gd)} | {_fmt(row.get('mesh_change'), '{:.1e}')} | "
-                     f"{_fmt(info.get('wall_time_s'), '{:.1f}')} | {_notes(info)} | {info.get('error') or ''} |")
+                     f"{_fmt(info.get('wall_time_s'), '{:.1f}')} | {_notes(info)} | {_cell(info.get('error'))} |")
     lines += ["", "## Boundary-condition sensitivity (DESIGN.md section 4; defaults: rollers at the layer ends, free sides)", "",
               "| scene | level | variant | converged | gap reduced - 3D, max | L2 | wall (s) | reason |",
               "|---|---|---|---|---|---|---|---|"]
@@ -352,6 +359,11 @@ def _check(args):
     """Every argument checked before anything runs; ValueError says which and why."""
     from ehd_reduced._io import check_output_dir
     from geo.scene import LEVELS
+    if len(set(args.levels)) != len(args.levels):
+        raise ValueError(f"--levels: each level at most once; got {' '.join(args.levels)}")
+    order = [LEVELS.index(lv) for lv in args.levels]
+    if order != sorted(order):
+        raise ValueError(f"--levels must go from coarse to fine ({', '.join(LEVELS)}); got {' '.join(args.levels)}")
     scenes = []
     for name in args.scenes:
         path = ROOT / "scenes" / f"{name}.toml"
@@ -359,11 +371,6 @@ def _check(args):
             known = sorted(p.stem for p in (ROOT / "scenes").glob("*.toml"))
             raise ValueError(f"--scenes: no scene {name!r} (no {path}); known: {', '.join(known)}")
         scenes.append(path)
-    if len(set(args.levels)) != len(args.levels):
-        raise ValueError(f"--levels: each level at most once; got {' '.join(args.levels)}")
-    order = [LEVELS.index(lv) for lv in args.levels]
-    if order != sorted(order):
-        raise ValueError(f"--levels must go from coarse to fine ({', '.join(LEVELS)}); got {' '.join(args.levels)}")
     out = check_output_dir(args.out, "--out")
     return scenes, out
 

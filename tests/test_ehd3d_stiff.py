@@ -103,7 +103,7 @@ def test_thin_floor_above_the_thinnest_point_is_clamped_and_reported(tmp_path):
 def _write_run(d, x, gap, converged=True, **extra):
     d.mkdir(parents=True)
     (d / "gap_midplane.csv").write_text("x,gap_3d,gap_reduced\n" + "".join(f"{a},{b},{b}\n" for a, b in zip(x, gap)))
-    info = dict(converged=converged, error=None if converged else "coupling diverges: residual 1 at iteration 4",
+    info = dict(converged=converged, error=None if converged else "coupling diverges: residual 1 at iteration 4\n| x",
                 coupling=dict(iterations=9, flow_steps=4), gap_difference=dict(max=0.01), wall_time_s=3.0,
                 layer_strain=dict(max=0.2, interior_max=0.12, beyond_linear=True),
                 thin_spots=dict(count=3, floor=0.1, unit="mm", min_raw_thickness=0.05), **extra)
@@ -126,5 +126,5 @@ def test_stability_rows_mesh_study_and_report(tmp_path):
     assert "continuation in 4 flow steps" in line and "3 node(s) lifted to the floor" in line
     assert "beyond linear elasticity" in line
     nu = [ln for ln in text.splitlines() if ln.startswith("| nu=0.5 ")][0]
-    assert "yes / no" in nu and "coupling diverges" in nu
+    assert "yes / no" in nu and "coupling diverges: residual 1 at iteration 4 / x |" in nu
     assert all(len(s) >= 3 and (v.ROOT / "scenes" / f"{s[1]}.toml").is_file() for s in v.STABILITY)
