@@ -343,11 +343,11 @@ def _cmd_solve(args) -> int:
 
 
 def _cmd_figures(args) -> int:
+    check_output_path(args.out, "--out", kind="dir")  # the path first: its error is the user's to fix either way
     try:
         from . import plots
     except ImportError as exc:
         raise _CliError(f"the figures need matplotlib ({exc}); install it with: pip install matplotlib") from None
-    check_output_path(args.out, "--out", kind="dir")
     t0 = time.perf_counter()
     names = plots.FIGURES if not args.only else tuple(args.only)
     try:
