@@ -127,4 +127,5 @@ def test_stability_rows_mesh_study_and_report(tmp_path):
     assert "beyond linear elasticity" in line
     nu = [ln for ln in text.splitlines() if ln.startswith("| nu=0.5 ")][0]
     assert "yes / no" in nu and "coupling diverges: residual 1 at iteration 4 / x |" in nu
-    assert all(len(s) >= 3 and (v.ROOT / "scenes" / f"{s[1]}.toml").is_file() for s in v.STABILITY)
+    checkout = Path(__file__).resolve().parents[1]  # not v.ROOT: the host tests import the installed package
+    assert all(len(s) >= 3 and (checkout / "scenes" / f"{s[1]}.toml").is_file() for s in v.STABILITY)
