@@ -143,7 +143,7 @@ class FSIProblem:
         t0 = time.perf_counter()
         self.solid = Solid(self.smesh, sf, E=ph.E, nu=ph.nu, ends=ph.layer_ends, sides=ph.layer_sides,
                            symmetric=ph.symmetric, formulation=ph.formulation,
-                           solver=ph.layer_solver, rtol=ph.layer_rtol)
+                           solver=ph.layer_solver, rtol=ph.layer_rtol, adaptive=True)
         self.times["solid_setup_factorise_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         self._interface_maps(ff, sf)

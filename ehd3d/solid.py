@@ -62,6 +62,8 @@ FORMULATIONS = ("mixed", "displacement")
 SOLVERS = ("direct", "iterative")
 DEFAULT_MAX_IT = 400
 PRESSURE_CHEBYSHEV_STEPS = 6
+PROJECTION_VECTORS = 12  # previous solutions kept for the initial guess
+ADAPTIVE_ETA = 1e-3  # adaptive: a solve reduces the new part of its load by this much (at least to rtol)
 # BoomerAMG for the displacement block (measured on fig3b-table1-wL's layer, cells of aspect
 # ratio up to 700: CG iterations 15, 21, 32 on the coarse, medium, fine levels, where GAMG's
 # smoothed aggregation needed 71, 124, ...): a strong threshold of 0.8 lets the coarsening
@@ -78,13 +80,16 @@ AMG_OPTIONS = {
 
 
 
-def _defaults(prefix, options):
+def _defaults(prefix, options, inserted):
     """Put ``options`` under ``prefix`` into PETSc's options database unless already set
-    there (so that -solid_... options on the command line win)."""
+    there (so that -solid_... options on the command line win); the keys put there are
+    appended to ``inserted``, to be removed once the solver has read them (another layer,
+    of another dimension or formulation, must not inherit them)."""
     db = PETSc.Options()
     for k, v in options.items():
         if not db.hasName(prefix + k):
             db[prefix + k] = v
+            inserted.append(prefix + k)
 
 
 _REASONS = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items() if isinstance(v, int)}
@@ -126,7 +131,7 @@ def rigid_body_modes(V):
 
 class Solid:
     def __init__(self, msh, facets, *, E, nu, ends="rollers", sides="free", symmetric=False,
-                 formulation="mixed", solver="direct", rtol=1e-10, max_it=DEFAULT_MAX_IT):
+                 formulation="mixed", solver="direct", rtol=1e-10, max_it=DEFAULT_MAX_IT, adaptive=False):
         t0 = time.perf_counter()
         if ends not in END_CONDITIONS:
             raise ValueError(f"layer_ends must be one of {END_CONDITIONS}; got {ends!r}")
@@ -147,6 +152,9 @@ class Solid:
         self.solver = solver
         self.rtol = float(rtol)
         self.max_it = max_it
+        self.adaptive = bool(adaptive)
+        self._W, self._Z = [], []  # projection basis: A Z = W, W orthonormal
+        self._inserted = []  # option keys this layer put into PETSc's database
         tdim = msh.topology.dim
         self.fdim = tdim - 1
         gdim = msh.geometry.dim
@@ -247,7 +255,7 @@ class Solid:
         ksp.setOptionsPrefix("solid_")
         ksp.setOperators(self.A)
         ksp.setType("cg")
-        _defaults("solid_", AMG_OPTIONS)
+        _defaults("solid_", AMG_OPTIONS, self._inserted)
         self._finish_krylov(ksp)
         self.b = self.A.createVecLeft()
         self.x = self.sol.x.petsc_vec
@@ -287,13 +295,16 @@ class Solid:
         pc.setFieldSplitIS(("u", isu), ("p", isp))
         pc.setFieldSplitType(PETSc.PC.CompositeType.ADDITIVE)
         lo, hi = (0.125, 3.375) if self.fdim == 2 else (0.25, 2.25)
-        _defaults("solid_fieldsplit_u_", dict(ksp_type="preonly", **AMG_OPTIONS))
+        _defaults("solid_fieldsplit_u_", dict(ksp_type="preonly", **AMG_OPTIONS), self._inserted)
         # M_p^-1 by a fixed number of Chebyshev-Jacobi steps (a fixed linear operator, as MINRES
         # needs): D^-1 M_p of Q1 has its spectrum in [1/8, 27/8] on hexahedra ([1/4, 9/4] on
         # quadrilaterals), whatever the cells' aspect ratio
         _defaults("solid_fieldsplit_p_", dict(ksp_type="chebyshev", ksp_max_it=str(PRESSURE_CHEBYSHEV_STEPS),
                                               ksp_norm_type="none", pc_type="jacobi",
-                                              ksp_chebyshev_eigenvalues=f"{0.95 * lo},{1.05 * hi}"))
+                                              ksp_chebyshev_eigenvalues=f"{0.95 * lo},{1.05 * hi}"),
+                  self._inserted)
+        for k in pc.getFieldSplitSubKSP():
+            k.setFromOptions()
         self._finish_krylov(ksp)
         # a plain vector in the nest's layout: [owned u dofs (V's order) | owned p dofs]
         nu_loc = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
@@ -307,10 +318,14 @@ class Solid:
 
     def _finish_krylov(self, ksp):
         ksp.setTolerances(rtol=self.rtol, atol=0.0, max_it=self.max_it)
-        ksp.setInitialGuessNonzero(True)  # from the previous load's solution: the coupling's loads differ little
+        ksp.setInitialGuessNonzero(True)  # x0 from the previous solutions (_initial_guess)
         ksp.setFromOptions()
+        ksp.setConvergenceTest(self._converged)
         t0 = time.perf_counter()
         ksp.setUp()  # the multigrid hierarchy, once
+        db = PETSc.Options()
+        for key in self._inserted:
+            db.delValue(key)
         self.stats["pc_setup_s"] = time.perf_counter() - t0
         self.stats["ksp"] = ksp.getType()
 
@@ -333,27 +348,103 @@ class Solid:
         load = np.zeros(n_owned)
         load[owned_dofs] = forces
         load[self.bc_dofs[self.bc_dofs < n_owned]] = 0.0
-        if self._from is None:
-            self.b.getArray()[:] = load
-        else:
-            self.b.getArray()[:] = load[self._from]
-        self.ksp.solve(self.b, self.x)
+        self.b.setArray(load if self._from is None else load[self._from])
         if self.solver == "iterative":
+            self._initial_guess()
+            self.ksp.solve(self.b, self.x)
             self._check(self.ksp)
+            self._remember()
             if self._from is not None:
                 self.sol.x.array[self._from] = self.x.getArray(readonly=True)
+        else:
+            self.ksp.solve(self.b, self.x)
         self.sol.x.scatter_forward()
         self.stats["solve_s"].append(time.perf_counter() - t0)
         return self.sol
 
+    def _initial_guess(self):
+        """x0 = the combination of the previous solutions whose image is closest to b (least
+        squares over span(A X), A X kept orthonormal): in a coupling the loads converge, and
+        most of each new load is a combination of the earlier ones."""
+        self.x.zeroEntries()
+        if self._W:
+            c = np.array([w.dot(self.b) for w in self._W])
+            self.x.maxpy(c, self._Z)
+        self._conv = dict(target=None)
+
+    def _converged(self, ksp, its, rnorm):
+        """Stop when the (preconditioned) residual is below rtol |B b| or, with ``adaptive``,
+        below ADAPTIVE_ETA times this solve's initial residual if that is larger; a
+        non-finite or growing residual is divergence (max_it is PETSc's own check)."""
+        st = self._conv
+        if its == 0:
+            bnorm = self._norm(self.b)  # |B b|: the reference of rtol
+            st.update(r0=rnorm, target=max(self.rtol * bnorm, ADAPTIVE_ETA * rnorm if self.adaptive else 0.0),
+                      rtol_eff=max(self.rtol, ADAPTIVE_ETA * rnorm / bnorm if self.adaptive and bnorm > 0 else 0.0))
+        if not math.isfinite(rnorm):
+            return PETSc.KSP.ConvergedReason.DIVERGED_NANORINF
+        if rnorm <= st["target"]:
+            return PETSc.KSP.ConvergedReason.CONVERGED_RTOL if its else PETSc.KSP.ConvergedReason.CONVERGED_ATOL
+        if its > 0 and rnorm > 1e5 * max(st["r0"], 1e-300):
+            return PETSc.KSP.ConvergedReason.DIVERGED_DTOL
+        return PETSc.KSP.ConvergedReason.ITERATING
+
+    def _remember(self):
+        """Add (x, A x) to the projection basis (modified Gram-Schmidt, twice)."""
+        if len(self._W) >= PROJECTION_VECTORS:
+            for v in self._W + self._Z:
+                v.destroy()
+            self._W, self._Z = [], []
+        w = self.b.duplicate()
+        self.A.mult(self.x, w)
+        z = self.x.copy()
+        norm0 = w.norm()
+        for _ in range(2):
+            for wi, zi in zip(self._W, self._Z):
+                h = wi.dot(w)
+                w.axpy(-h, wi)
+                z.axpy(-h, zi)
+        nw = w.norm()
+        if nw <= 1e-12 * norm0 or nw == 0.0:  # nothing new
+            w.destroy()
+            z.destroy()
+            return
+        w.scale(1.0 / nw)
+        z.scale(1.0 / nw)
+        self._W.append(w)
+        self._Z.append(z)
+
+    def _norm(self, r):
+        """The KSP's norm of a residual r: |B r| (CG), sqrt(r . B r) (MINRES)."""
+        z = r.duplicate()
+        self.ksp.getPC().apply(r, z)
+        out = z.norm() if self.formulation == "displacement" else math.sqrt(max(z.dot(r), 0.0))
+        z.destroy()
+        return out
+
     def _check(self, ksp):
+        """RuntimeError unless the KSP converged and the true residual |b - A x| (in the
+        KSP's norm, not its recurrence, which can go on falling below round-off) meets the
+        target: a stagnating solve is an error, never an answer."""
+        rtol = self._conv.get("rtol_eff", self.rtol)
         reason = ksp.getConvergedReason()
         its = ksp.getIterationNumber()
         self.stats["iterations"].append(its)
+        why = None
         if reason < 0:
-            res = ksp.getResidualNorm()
+            why = f"{_REASONS.get(reason, reason)} after {its} iterations (residual {ksp.getResidualNorm():.3e})"
+        else:
+            r = self.b.duplicate()
+            self.A.mult(self.x, r)
+            r.aypx(-1.0, self.b)
+            true = self._norm(r)
+            r.destroy()
+            target = self._conv["target"]
+            if true > 10.0 * target:
+                why = (f"stagnated after {its} iterations: its true residual {true:.3e} is above the "
+                       f"target {target:.3e} (below round-off?)")
+        if why is not None:
             raise RuntimeError(
-                f"layer solve ({ksp.getType()}, {self.formulation} form) did not converge: "
-                f"{_REASONS.get(reason, reason)} after {its} iterations (residual {res:.3e}; asked for "
-                f"rtol {self.rtol:g}, max_it {self.max_it}); use the direct layer solver "
+                f"layer solve ({ksp.getType()}, {self.formulation} form) did not converge: {why}; asked "
+                f"for rtol {rtol:g}, max_it {self.max_it}; use the direct layer solver "
                 f"(--layer-solver direct) or a larger layer_rtol")
