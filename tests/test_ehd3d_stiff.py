@@ -3,6 +3,7 @@ failure message when every attempt fails, the thin-spot floor and the layer's st
 in run.json, and the stability sweep's rows (mesh study) and report table."""
 import json
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
