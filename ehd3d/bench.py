@@ -1,14 +1,22 @@
-"""Benchmark of the 3D reference: cost and discretisation error per mesh level.
+"""Benchmark of the 3D reference: cost and discretisation error per mesh level and
+layer solver.
 
-For one scene (default fig3b, Table I, W = L, half domain) each level runs in
-its own process (``mpirun -n RANKS python3 -m ehd3d run``), so that peak memory
-is that level's own. The table gives dofs, time per phase (mesh, setup with the
-layer's factorisation, fluid assembly, fluid factorisations and solves,
-coupling), coupling iterations, peak memory (sum over ranks) and the midplane
-gap's max difference from the finest level run (levels are nested: every
-coarse node is a node of the finer meshes).
+For one scene (default fig3b, Table I, W = L, half domain) each level, layer
+solver and rank count runs in its own process (``mpirun -n RANKS python3 -m
+ehd3d run --layer-solver S --no-fields --no-png``), so that peak memory is that
+run's own. The table gives dofs, time per phase (mesh, layer setup: assembly
+and, for the direct solver, its LU factorisation; layer solves; fluid assembly,
+fluid factorisations and solves), coupling iterations, the iterative layer's
+Krylov iterations (total and per solve), peak memory (sum over ranks and the
+largest rank), the midplane gap's max difference from the same level's direct
+run (solver error) and from the finest level's run (discretisation error;
+levels are nested: every coarse node is a node of the finer meshes).
 
-    python3 -m ehd3d bench [--scene FILE] [--levels coarse medium] [--ranks 2] [--out DIR] [--json]
+    python3 -m ehd3d bench [--scene FILE] [--levels coarse medium] [--ranks 2 [1 ...]]
+                           [--layer-solvers direct iterative] [--fluid-model M] [--out DIR] [--json]
+
+Runs of the fine level and above take gigabytes: on a shared machine run the
+whole bench under ``flock /tmp/ehd-heavy.lock``.
 """
 from __future__ import annotations
 
@@ -30,51 +38,81 @@ def _gap(path):
     return np.array([float(r["x"]) for r in rows]), np.array([float(r["gap_3d"]) for r in rows])
 
 
-def run_levels(scene, levels, ranks, out):
+def _row(info, level, solver, ranks, d):
+    t = info["times_s"]
+    fs = info["fluid_stats"]
+    ls = info.get("layer_stats") or {}
+    its = ls.get("iterations") or []
+    return dict(level=level, solver=info.get("layer_solver", solver), ranks=ranks, failed=False,
+                dofs_fluid=info["dofs"]["fluid"], dofs_solid=info["dofs"]["solid"],
+                mesh_s=t["mesh_s"], setup_s=t["setup_s"],
+                layer_setup_s=t.get("phase_solid_setup_factorise_s"),
+                layer_solve_s=float(sum(ls.get("solve_s") or [])),
+                layer_iterations=int(sum(its)), layer_iterations_per_solve=its,
+                fluid_assembly_s=fs.get("assembly_s"), fluid_solve_s=fs.get("solve_s"),
+                factorisations=fs.get("factorisations"), coupling_s=t["coupling_s"],
+                wall_s=info["wall_time_s"], iterations=info["coupling"]["iterations"],
+                peak_mb=info["peak_rss_mb"]["sum"], peak_rank_mb=info["peak_rss_mb"]["max_rank"],
+                gap_vs_reduced=info["gap_difference"]["max"], dir=str(d))
+
+
+def run_levels(scene, levels, ranks, out, layer_solvers=(None,), extra=()):
+    """One run per (level, layer solver, ranks), in that order; returns the rows."""
     rows = []
+    ranks_list = [ranks] if isinstance(ranks, int) else list(ranks)
     for level in levels:
-        d = out / level
-        cmd = ["mpirun", "-n", str(ranks), sys.executable, "-m", "ehd3d", "run", str(scene), "--level", level,
-               "--out", str(d)]
-        print("bench:", " ".join(cmd), flush=True)
-        r = subprocess.run(cmd, cwd=ROOT, text=True, capture_output=True)
-        if r.returncode != 0:
-            print(r.stdout[-2000:], r.stderr[-2000:], file=sys.stderr)
-            rows.append(dict(level=level, failed=True))
-            continue
-        info = json.loads((d / "run.json").read_text())
-        t = info["times_s"]
-        fs = info["fluid_stats"]
-        rows.append(dict(level=level, failed=False, dofs_fluid=info["dofs"]["fluid"], dofs_solid=info["dofs"]["solid"],
-                         mesh_s=t["mesh_s"], setup_s=t["setup_s"],
-                         solid_factorise_s=t.get("phase_solid_setup_factorise_s"),
-                         fluid_assembly_s=fs["assembly_s"], fluid_solve_s=fs["solve_s"],
-                         factorisations=fs["factorisations"], coupling_s=t["coupling_s"],
-                         wall_s=info["wall_time_s"], iterations=info["coupling"]["iterations"],
-                         peak_mb=info["peak_rss_mb"]["sum"], gap_vs_reduced=info["gap_difference"]["max"],
-                         dir=str(d)))
+        for solver in layer_solvers:
+            for n in ranks_list:
+                name = level + ("" if solver is None else f"-{solver}") + ("" if len(ranks_list) == 1 else f"-{n}rank")
+                d = out / name
+                cmd = ["mpirun", "-n", str(n), sys.executable, "-m", "ehd3d", "run", str(scene), "--level", level,
+                       "--out", str(d), "--no-fields", "--no-png"] + list(extra)
+                if solver is not None:
+                    cmd += ["--layer-solver", solver]
+                print("bench:", " ".join(cmd), flush=True)
+                r = subprocess.run(cmd, cwd=ROOT, text=True, capture_output=True)
+                if r.returncode != 0:
+                    print(r.stdout[-2000:], r.stderr[-2000:], file=sys.stderr)
+                    rows.append(dict(level=level, solver=solver or "scene", ranks=n, failed=True))
+                    continue
+                rows.append(_row(json.loads((d / "run.json").read_text()), level, solver, n, d))
     ok = [r for r in rows if not r["failed"]]
     if ok:
-        xf, gf = _gap(Path(ok[-1]["dir"]) / "gap_midplane.csv")
+        finest = [r for r in ok if r["level"] == ok[-1]["level"]]
+        ref = next((r for r in finest if r["solver"] == "direct"), finest[0])
+        xf, gf = _gap(Path(ref["dir"]) / "gap_midplane.csv")
         for r in ok:
             x, g = _gap(Path(r["dir"]) / "gap_midplane.csv")
-            r["gap_vs_finest"] = float(np.abs(g - np.interp(x, xf, gf)).max()) if r is not ok[-1] else 0.0
+            r["gap_vs_finest"] = float(np.abs(g - np.interp(x, xf, gf)).max()) if r["level"] != ref["level"] else 0.0
             r["gap_vs_finest_rel"] = r["gap_vs_finest"] / float(np.abs(gf).max())
+            direct = next((q for q in ok if q["level"] == r["level"] and q["solver"] == "direct"), None)
+            if direct is not None:
+                xd, gd = _gap(Path(direct["dir"]) / "gap_midplane.csv")
+                r["gap_vs_direct"] = float(np.abs(g - gd).max()) if np.array_equal(x, xd) else float("nan")
     return rows
 
 
-def table(rows, scene, ranks):
-    head = ("| level | dofs fluid | dofs solid | mesh (s) | setup + layer LU (s) | fluid assembly (s) | "
-            "fluid LU + solves (s) | coupling its | wall (s) | peak memory (MB) | gap vs finest | gap vs reduced |")
-    lines = [f"scene {scene}, {ranks} MPI ranks", "", head, "|" + "---|" * 12]
+def _f(v, fmt):
+    return "" if v is None else format(v, fmt)
+
+
+def table(rows, scene, ranks=None):
+    head = ("| level | layer solver | ranks | dofs fluid | dofs solid | mesh (s) | layer setup (s) | layer solves (s) | "
+            "layer its (per solve) | fluid assembly (s) | fluid LU + solves (s) | coupling its | wall (s) | "
+            "peak memory (MB, sum / max rank) | gap vs direct | gap vs finest | gap vs reduced |")
+    lines = [f"scene {scene}", "", head, "|" + "---|" * 17]
     for r in rows:
         if r["failed"]:
-            lines.append(f"| {r['level']} | failed | | | | | | | | | | |")
+            lines.append(f"| {r['level']} | {r['solver']} | {r['ranks']} | failed |" + " |" * 13)
             continue
-        lines.append(f"| {r['level']} | {r['dofs_fluid']} | {r['dofs_solid']} | {r['mesh_s']:.1f} | {r['setup_s']:.1f} | "
-                     f"{r['fluid_assembly_s']:.1f} | {r['fluid_solve_s']:.1f} | {r['iterations']} | {r['wall_s']:.1f} | "
-                     f"{r['peak_mb']:.0f} | {r['gap_vs_finest']:.2e} ({100 * r['gap_vs_finest_rel']:.2f} %) | "
-                     f"{r['gap_vs_reduced']:.2e} |")
+        per = r["layer_iterations_per_solve"]
+        its = f"{r['layer_iterations']} ({', '.join(map(str, per))})" if per else "-"
+        lines.append(
+            f"| {r['level']} | {r['solver']} | {r['ranks']} | {r['dofs_fluid']} | {r['dofs_solid']} | {r['mesh_s']:.1f} | "
+            f"{_f(r['layer_setup_s'], '.1f')} | {r['layer_solve_s']:.1f} | {its} | {_f(r['fluid_assembly_s'], '.1f')} | "
+            f"{_f(r['fluid_solve_s'], '.1f')} | {r['iterations']} | {r['wall_s']:.1f} | "
+            f"{r['peak_mb']:.0f} / {r['peak_rank_mb']:.0f} | {_f(r.get('gap_vs_direct'), '.1e') or '-'} | "
+            f"{r['gap_vs_finest']:.2e} ({100 * r['gap_vs_finest_rel']:.2f} %) | {r['gap_vs_reduced']:.2e} |")
     return "\n".join(lines)
 
 
@@ -85,7 +123,11 @@ def main(argv=None) -> int:
 
     from .validate import _positive_int
     ap.add_argument("--levels", nargs="+", default=["coarse", "medium"], choices=LEVELS)
-    ap.add_argument("--ranks", type=_positive_int, default=2, help="MPI ranks, in [1, 256]")
+    ap.add_argument("--ranks", type=_positive_int, nargs="+", default=[2], help="MPI ranks, in [1, 256] (several: one run each)")
+    ap.add_argument("--layer-solvers", nargs="+", choices=("direct", "iterative", "auto"), default=None,
+                    help="one run per layer solver (default: the scene's [solver] layer_solver)")
+    ap.add_argument("--fluid-model", choices=("navier-stokes", "stokes", "lubrication"), default=None,
+                    help="override the scene's fluid model in every run")
     ap.add_argument("--out", default=str(ROOT / "results" / "bench3d"))
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--nu-sweep", action="store_true",
@@ -103,11 +145,12 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    rows = run_levels(args.scene, args.levels, args.ranks, out)
+    extra = [] if args.fluid_model is None else ["--fluid-model", args.fluid_model]
+    rows = run_levels(args.scene, args.levels, args.ranks, out, tuple(args.layer_solvers or (None,)), extra)
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
-        print(table(rows, Path(args.scene).name, args.ranks))
+        print(table(rows, Path(args.scene).name))
     return 0 if all(not r["failed"] for r in rows) else 1
 
 
