@@ -119,7 +119,8 @@ def _apply_overrides(scene, overrides):
     if unknown:
         raise ValueError(f"unknown override(s) {sorted(unknown)}; allowed: {OVERRIDES}")
     if o.get("nu") is not None:
-        o["nu"] = _finite("--nu", o["nu"], 0.0, 0.5, hi_open=True)
+        # nu = 0.5 is the incompressible layer: the mixed form (ehd3d's) with 1/lambda = 0
+        o["nu"] = _finite("--nu", o["nu"], 0.0, 0.5)
     if o.get("flow_factor") is not None:
         o["flow_factor"] = _finite("--flow-factor", o["flow_factor"], 0.0, 1e6, lo_open=True)
     if o.get("thin_floor") is not None:
@@ -151,15 +152,25 @@ def _reduced_for(scene, design, nu=None, flow_factor=None):
     """The reduced model on the design's layer and slip, with the run's material and flow.
 
     A different nu changes lambda + 2G and so phi0; a flow rate q Q changes phi0 by q
-    and, with p0* held, p0_bar by 1/q. Returns (ForwardResult, pressure scale in Pa)."""
+    and, with p0* held, p0_bar by 1/q. Returns (ForwardResult, pressure scale in Pa).
+    At nu = 1/2, lambda + 2G is infinite and phi0 = 0: the reduced model's limit is the
+    rigid channel (ehd_reduced.System refuses nu = 1/2, and solve() phi0 = 0, so phi0 is
+    computed here and the rigid channel solved with phi0 = 1e-30 gamma: a deflection
+    30 orders below the gap, zero in double precision)."""
     import ehd_reduced as er
     sysm = scene.system
     q = 1.0 if flow_factor is None else float(flow_factor)
-    sys2 = sysm.with_(nu=sysm.nu if nu is None else float(nu), Q=sysm.Q * q)
-    phi0 = design.phi0 * (sysm.M / sys2.M) * q
+    nu2 = sysm.nu if nu is None else float(nu)
+    sys2 = sysm.with_(Q=sysm.Q * q)  # the pressure scale does not depend on nu
+
+    def confined_modulus(n):  # lambda + 2G = E (1 - nu) / ((1 + nu)(1 - 2 nu)); infinite at 1/2
+        return sysm.E * (1 - n) / ((1 + n) * (1 - 2 * n)) if n < 0.5 else float("inf")
+
+    phi0 = design.phi0 * (confined_modulus(sysm.nu) / confined_modulus(nu2)) * q
     p0_bar = design.p0_bar / q
     if nu is None and flow_factor is None:
         return design.forward, sysm.pressure_scale
+    phi0 = max(phi0, 1e-30 * design.gamma)
     red = er.solve(design.xi_at, design.b_over_H_at, gamma=design.gamma, kappa=design.kappa, phi0=phi0,
                    p0_bar=p0_bar, x=design.x)
     return red, sys2.pressure_scale

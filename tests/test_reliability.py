@@ -71,7 +71,7 @@ def test_a_rerun_of_another_scene_replaces_the_whole_result(previous, tmp_path):
     (["--level", "junk"], "invalid choice: 'junk'"),
     (["--flow-factor", "inf"], "--flow-factor must lie in (0, 1e+06]"),
     (["--flow-factor", "-1"], "--flow-factor must lie in (0, 1e+06]"),
-    (["--nu", "0.7"], "--nu must lie in [0, 0.5)"),
+    (["--nu", "0.7"], "--nu must lie in [0, 0.5]"),
     (["--thin-floor", "nan"], "--thin-floor must lie in (0, 1)"),
     (["--layer-sides", "free"], "--layer-sides applies to 3D scenes only"),
     (["--memory-limit", "0.05"], "needs about 0.2 GB to solve on 1 rank(s), above the limit of 0.05 GB"),
