@@ -51,7 +51,7 @@ import numpy as np
 import ufl
 from basix.ufl import element, mixed_element
 from dolfinx import fem, la
-from dolfinx.fem.petsc import assemble_matrix, assemble_matrix_nest
+from dolfinx.fem.petsc import assemble_matrix
 from petsc4py import PETSc
 
 from geo.resources import AUTO_ITERATIVE_SOLID_DOFS, auto_layer_solver  # noqa: F401  (the rule lives with the memory model)
@@ -270,15 +270,30 @@ class Solid:
         u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
         p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
         il = fem.Constant(self.msh, PETSc.ScalarType(self.inv_lam))
-        forms = [[fem.form(2 * self.G * ufl.inner(eps(u), eps(v)) * ufl.dx), fem.form(-p * ufl.div(v) * ufl.dx)],
-                 [fem.form(-q * ufl.div(u) * ufl.dx), fem.form(-il * p * q * ufl.dx)]]
-        self.a = forms
+        a_uu = fem.form(2 * self.G * ufl.inner(eps(u), eps(v)) * ufl.dx)
+        a_pu = fem.form(-q * ufl.div(u) * ufl.dx)
+        a_pp = fem.form(-il * p * q * ufl.dx)
+        self.a = [[a_uu, None], [a_pu, a_pp]]
         bcs_V = self._bcs(V)
-        self.A = assemble_matrix_nest(forms, bcs=bcs_V)
-        self.A.assemble()
-        Auu = self.A.getNestSubMatrix(0, 0)
+
+        def assembled(form, bcs):
+            M = assemble_matrix(form, bcs=bcs)
+            M.assemble()
+            return M
+
+        # A in BoomerAMG's own format (PCHYPRE then works on it without a copy), B^T as B's
+        # transpose (assembly zeroes the same Dirichlet rows of B^T as columns of B): each
+        # block is stored once
+        Auu = assembled(a_uu, bcs_V)
         self.nullspace, self._ns_basis = rigid_body_modes(V)
+        if AMG_OPTIONS["pc_type"] == "hypre" and not PETSc.Options().hasName("solid_fieldsplit_u_pc_type"):
+            Auu = Auu.convert("hypre")  # a new matrix; the AIJ one is freed with the last reference
         Auu.setNearNullSpace(self.nullspace)
+        self.B = assembled(a_pu, bcs_V)
+        self.Bt = PETSc.Mat().createTranspose(self.B)
+        self.C = assembled(a_pp, [])
+        self.A = PETSc.Mat().createNest([[Auu, self.Bt], [self.B, self.C]], comm=self.comm)
+        self.A.assemble()
         scale = fem.Constant(self.msh, PETSc.ScalarType(1.0 / (2 * self.G) + self.inv_lam))
         self.Mp = assemble_matrix(fem.form(scale * p * q * ufl.dx))
         self.Mp.assemble()
