@@ -54,7 +54,7 @@ from dolfinx import fem, la
 from dolfinx.fem.petsc import assemble_matrix
 from petsc4py import PETSc
 
-from geo.resources import AUTO_ITERATIVE_SOLID_DOFS, auto_layer_solver  # noqa: F401  (the rule lives with the memory model)
+from geo.resources import auto_layer_solver, layer_solver_for  # noqa: F401  (the "auto" rule lives with the memory model)
 
 END_CONDITIONS = ("rollers", "free", "clamped")
 SIDE_CONDITIONS = ("free", "clamped", "rollers")

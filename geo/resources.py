@@ -2,16 +2,27 @@
 
 A mesh level's cell counts fix the number of unknowns exactly (structured
 blocks; Taylor-Hood Q2/Q1 in the fluid, mixed Q2/Q1 in the layer, each field
-on its own submesh), and the peak memory of a run follows from them. The
-model below is fitted to the validation's measured peak resident memory
-(sum over 2 MPI ranks, MUMPS LU for both fields; validation/runs/*/run.json):
+on its own submesh), and the peak memory of a run follows from them, the
+fluid model and the layer solver. The model below is fitted to measured peak
+resident memory (sum over 2 MPI ranks, fig3b W = L, ``--no-fields --no-png``;
+the validation's run.json records for MUMPS LU in both fields, and
+``ehd3d bench`` runs of the other combinations):
 
 * about 200 MB per rank for Python, dolfinx and PETSc;
-* 3D: the LU factors grow as n^(4/3) for n unknowns (nested dissection on a
-  3D grid): 1522 MB x (n / 1e5)^(4/3), which with the base gives 0.47, 1.18 and
-  11.2 GB for the W = L coarse, medium and fine levels (measured 0.46, 1.21
-  and 11.2);
-* 2D: n log n: 2 kB x n x max(1, log2(n) / 15) (fine: 61 MB, measured 58).
+* 3D Navier-Stokes or Stokes fluid, MUMPS LU of its Jacobian: the factors grow
+  as n^(4/3) for n unknowns (nested dissection on a 3D grid):
+  1650 MB x (n_fluid / 1e5)^(4/3) (fine: 2.9 GB; measured 2.85, the difference
+  between the two fluid models with the iterative layer);
+* 3D lubrication film: its unknowns are the interface's, nothing to count;
+* 3D layer, direct (MUMPS LU): 2000 MB x (n_solid / 1e5)^(4/3) (fine: 8.0 GB;
+  measured 7.9 with the film). Both LU terms with the base give 0.47, 1.19 and
+  11.3 GB for the coarse, medium and fine levels (validation: 0.46, 1.21, 11.2);
+* 3D layer, iterative (MINRES/CG with BoomerAMG): linear in the unknowns,
+  ITER3D_KB_PER_DOF kB per unknown (the Q2 matrix, BoomerAMG's copy and
+  hierarchy: about 60 bytes per matrix entry, 170 entries per row), measured
+  9.2 and 10.3 kB on the medium and fine levels;
+* 2D: n log n: 2 kB x n x max(1, log2(n) / 15) for all unknowns (fine: 61 MB,
+  measured 58); an iterative 2D layer is counted as LU too (an upper bound).
 
 Meshing alone (``python -m geo mesh``, one rank) took 204, 222 and 352 MB for
 1920, 15360 and 122880 cells (fig3b W = L medium, fine, finer): 1.2 kB per
@@ -21,6 +32,8 @@ cell over the base; the estimate uses 2 kB.
 mesh is built, with the estimate in the message. The limit is 90 % of this
 machine's memory (or of the cgroup's limit); ``EHD_MEMORY_LIMIT_GB`` or an
 explicit ``limit_gb`` overrides it.
+
+:func:`auto_layer_solver` is the rule behind ``[solver] layer_solver = "auto"``.
 """
 from __future__ import annotations
 
@@ -28,7 +41,10 @@ import math
 import os
 
 BASE_MB_PER_RANK = 200.0
-LU3D_MB = 1522.0
+LU3D_MB = 1522.0  # both fields' LU on their total unknowns (the model before the solvers were told apart)
+LU3D_FLUID_MB = 1650.0
+LU3D_SOLID_MB = 2000.0
+ITER3D_KB_PER_DOF = 10.5
 LU2D_KB_PER_DOF = 2.0
 MESH_KB_PER_CELL = 2.0
 ENV_LIMIT = "EHD_MEMORY_LIMIT_GB"
@@ -53,39 +69,54 @@ def dofs(scene, level=None) -> dict:
     return dict(fluid=fl, solid=so, cells_fluid=cf, cells_solid=cs)
 
 
-AUTO_ITERATIVE_SOLID_DOFS = 100_000
 LAYER_SOLVERS = ("direct", "iterative", "auto")
 
 
-def auto_layer_solver(dimension: int, solid_dofs: int) -> str:
-    """The layer solver that ``"auto"`` stands for: ``"iterative"`` (MINRES/CG with
-    multigrid, memory linear in the unknowns) for a 3D layer of at least
-    AUTO_ITERATIVE_SOLID_DOFS unknowns, else ``"direct"`` (MUMPS LU: faster on
-    small layers and on every 2D one)."""
-    return "iterative" if dimension == 3 and solid_dofs >= AUTO_ITERATIVE_SOLID_DOFS else "direct"
+def auto_layer_solver(direct_estimate_mb: float, limit: float, dimension: int = 3) -> str:
+    """The layer solver that ``"auto"`` stands for: the direct one (MUMPS LU: on the fine
+    level of fig3b W = L 3-6 times faster than the iterative one, and faster on every
+    smaller or 2D case) when a run with it is estimated to fit in ``limit`` (MB), else the
+    iterative one (Krylov + BoomerAMG: memory linear in the unknowns, half the direct
+    one's on the fine level, a tenth on the finer)."""
+    if dimension == 2 or direct_estimate_mb <= limit:
+        return "direct"
+    return "iterative"
 
 
-def layer_solver_for(scene, level=None, choice: str | None = None) -> str:
-    """``choice`` (default: the scene's ``[solver] layer_solver``, else "auto") with
-    "auto" resolved by :func:`auto_layer_solver` on the level's unknowns."""
+def layer_solver_for(scene, level=None, choice: str | None = None, limit_gb: float | None = None) -> str:
+    """``choice`` (default: the scene's ``[solver] layer_solver``, else "auto") with "auto"
+    resolved by :func:`auto_layer_solver`: direct if the run's estimate with it on one
+    rank (the rule does not depend on the rank count) is within the memory limit
+    (:func:`limit_mb`: ``limit_gb``, EHD_MEMORY_LIMIT_GB or 90 % of this machine)."""
     if choice is None:
         choice = getattr(scene.solver, "layer_solver", None) or "auto"
     if choice not in LAYER_SOLVERS:
         raise ValueError(f"layer solver must be one of {', '.join(LAYER_SOLVERS)}; got {choice!r}")
     if choice == "auto":
-        return auto_layer_solver(scene.dimension, dofs(scene, level)["solid"])
+        direct = solve_estimate_mb(scene, level, 1, layer_solver="direct")
+        return auto_layer_solver(direct, limit_mb(limit_gb)[0], scene.dimension)
     return choice
 
 
-def solve_estimate_mb(scene, level=None, ranks: int = 1) -> float:
-    """Peak resident memory (MB, summed over ranks) of ``ehd3d run`` at ``level``."""
+def solve_estimate_mb(scene, level=None, ranks: int = 1, layer_solver: str | None = None,
+                      fluid_model: str | None = None, limit_gb: float | None = None) -> float:
+    """Peak resident memory (MB, summed over ranks) of ``ehd3d run`` at ``level``, with
+    ``layer_solver`` ("direct", "iterative" or "auto"; default: the scene's) and
+    ``fluid_model`` (default: the scene's ``[fluid] model``); ``limit_gb`` resolves "auto"."""
     d = dofs(scene, level)
-    n = d["fluid"] + d["solid"]
+    solver = layer_solver_for(scene, level, layer_solver, limit_gb) if layer_solver != "direct" else "direct"
+    model = fluid_model or getattr(getattr(scene, "fluid", None), "model", None) or "navier-stokes"
     if scene.dimension == 3:
-        lu = LU3D_MB * (n / 1e5) ** (4.0 / 3.0)
+        fluid = 0.0 if model == "lubrication" else LU3D_FLUID_MB * (d["fluid"] / 1e5) ** (4.0 / 3.0)
+        if solver == "iterative":
+            layer = ITER3D_KB_PER_DOF * d["solid"] / 1024.0
+        else:
+            layer = LU3D_SOLID_MB * (d["solid"] / 1e5) ** (4.0 / 3.0)
+        work = fluid + layer
     else:
-        lu = LU2D_KB_PER_DOF * n * max(1.0, math.log2(max(n, 2)) / 15.0) / 1024.0
-    return BASE_MB_PER_RANK * ranks + lu
+        n = d["solid"] + (0 if model == "lubrication" else d["fluid"])
+        work = LU2D_KB_PER_DOF * n * max(1.0, math.log2(max(n, 2)) / 15.0) / 1024.0
+    return BASE_MB_PER_RANK * ranks + work
 
 
 def mesh_estimate_mb(scene, level=None, ranks: int = 1) -> float:
@@ -137,8 +168,15 @@ def check(scene, level=None, ranks: int = 1, what: str = "solve", limit_gb: floa
     """The estimate (MB); ValueError if it exceeds the limit, saying both and how to raise it."""
     if limit_gb is not None and not (limit_gb > 0 and math.isfinite(limit_gb)):
         raise ValueError(f"--memory-limit must be a positive number of GB; got {limit_gb!r}")
-    est = (solve_estimate_mb if what == "solve" else mesh_estimate_mb)(scene, level, ranks)
+    if what == "solve":
+        est = solve_estimate_mb(scene, level, ranks, limit_gb=limit_gb)
+    else:
+        est = mesh_estimate_mb(scene, level, ranks)
     lim, src = limit_mb(limit_gb)
+    how = ""
+    if what == "solve" and scene.dimension == 3:
+        model = getattr(getattr(scene, "fluid", None), "model", None) or "navier-stokes"
+        how = f" with the {layer_solver_for(scene, level, limit_gb=limit_gb)} layer solver and the {model} fluid"
     if est > lim:
         d = dofs(scene, level)
         c = scene.mesh.counts(level)
@@ -146,7 +184,7 @@ def check(scene, level=None, ranks: int = 1, what: str = "solve", limit_gb: floa
         raise ValueError(
             f"{scene.source}: [mesh] level {level or scene.mesh.level} ({counts}: "
             f"{d['cells_fluid'] + d['cells_solid']:.3g} cells, {d['fluid'] + d['solid']:.3g} unknowns) needs about "
-            f"{est / 1024:.3g} GB to {'mesh' if what == 'mesh' else 'solve'} on {ranks} rank(s), above the limit "
+            f"{est / 1024:.3g} GB to {'mesh' if what == 'mesh' else 'solve'} on {ranks} rank(s){how}, above the limit "
             f"of {lim / 1024:.3g} GB ({src}); use a coarser level or smaller [mesh.coarse] counts, or raise the "
             f"limit with --memory-limit GB or {ENV_LIMIT}")
     return est

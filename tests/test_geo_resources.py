@@ -34,7 +34,8 @@ def test_unknowns_are_those_dolfinx_built(name, level):
 @pytest.mark.parametrize("level", LEVELS)
 def test_memory_estimate_is_within_30_percent_of_the_measured_peak(name, level):
     rec = _record(name, level)
-    est = resources.solve_estimate_mb(geo.load(ROOT / "scenes" / f"{name}.toml"), level, ranks=rec["ranks"])
+    est = resources.solve_estimate_mb(geo.load(ROOT / "scenes" / f"{name}.toml"), level, ranks=rec["ranks"],
+                                      layer_solver=rec.get("layer_solver", "direct"))  # the records before it: LU
     assert est == pytest.approx(rec["peak_rss_mb"]["sum"], rel=0.3)
 
 
@@ -42,10 +43,11 @@ def test_a_level_above_the_limit_is_refused_with_the_estimate(monkeypatch):
     s = geo.load(ROOT / "scenes" / "fig3b-table1-wL.toml")
     monkeypatch.setenv(resources.ENV_LIMIT, "20")
     assert resources.check(s, "fine", ranks=2) == pytest.approx(resources.solve_estimate_mb(s, "fine", 2))
-    with pytest.raises(ValueError, match=r"level finer .* needs about 156 GB to solve on 2 rank\(s\), "
-                                         r"above the limit of 20 GB \(EHD_MEMORY_LIMIT_GB\)"):
+    with pytest.raises(ValueError, match=r"level finer .* needs about 6\d GB to solve on 2 rank\(s\) with the "
+                                         r"iterative layer solver and the navier-stokes fluid, above the limit of "
+                                         r"20 GB \(EHD_MEMORY_LIMIT_GB\)"):
         resources.check(s, "finer", ranks=2)
-    assert resources.check(s, "finer", ranks=2, limit_gb=200.0) > 1e5  # an explicit limit overrides
+    assert resources.check(s, "finer", ranks=2, limit_gb=200.0) > 4e4  # an explicit limit overrides
 
 
 @pytest.mark.parametrize("value", ["lots", "-1", "nan"])
@@ -58,3 +60,37 @@ def test_a_bad_limit_variable_is_named(monkeypatch, value):
 def test_the_default_limit_is_most_of_this_machine():
     lim, src = resources.limit_mb()
     assert 0.85 * resources.machine_memory_mb() < lim <= resources.machine_memory_mb() and "90 %" in src
+
+
+def test_auto_layer_solver_is_the_direct_one_where_it_fits(monkeypatch):
+    """"auto": the direct (LU) layer where the run's direct estimate is within the limit
+    (faster there), the iterative one where it is not (memory linear in the unknowns);
+    2D always direct; an explicit choice is kept."""
+    s = geo.load(ROOT / "scenes" / "fig3b-table1-wL.toml")
+    monkeypatch.setenv(resources.ENV_LIMIT, "21.6")  # 90 % of 24 GB
+    assert [resources.layer_solver_for(s, lev) for lev in ("coarse", "medium", "fine", "finer")] == \
+        ["direct", "direct", "direct", "iterative"]
+    monkeypatch.setenv(resources.ENV_LIMIT, "8")
+    assert resources.layer_solver_for(s, "fine") == "iterative"
+    assert resources.layer_solver_for(s, "fine", limit_gb=16.0) == "direct"
+    assert resources.layer_solver_for(s, "fine", "direct") == "direct"
+    s2 = geo.load(ROOT / "scenes" / "fig3b-table1-2d.toml")
+    assert resources.layer_solver_for(s2, "finest") == "direct"
+    with pytest.raises(ValueError, match="layer solver must be one of direct, iterative, auto"):
+        resources.layer_solver_for(s, "fine", "lu")
+
+
+def test_iterative_layer_estimate_is_linear_and_within_30_percent_of_the_measured_peaks():
+    """Measured (ehd3d bench, 2 ranks, fig3b W = L, --no-fields --no-png): iterative layer
+    with the Navier-Stokes fluid 0.92 and 6.3 GB on the medium and fine levels, with the
+    lubrication film 0.76 and 3.37 GB; direct layer with the film 1.03 and 8.38 GB."""
+    s = geo.load(ROOT / "scenes" / "fig3b-table1-wL.toml")
+    measured = {("medium", "iterative", "navier-stokes"): 921, ("fine", "iterative", "navier-stokes"): 6317,
+                ("medium", "iterative", "lubrication"): 761, ("fine", "iterative", "lubrication"): 3374,
+                ("medium", "direct", "lubrication"): 1034, ("fine", "direct", "lubrication"): 8375}
+    for (level, solver, model), mb in measured.items():
+        est = resources.solve_estimate_mb(s, level, 2, layer_solver=solver, fluid_model=model)
+        assert est == pytest.approx(mb, rel=0.3), (level, solver, model, est, mb)
+    per_dof = [resources.solve_estimate_mb(s, lev, 2, "iterative", "lubrication") / resources.dofs(s, lev)["solid"]
+               for lev in ("fine", "finer")]
+    assert per_dof[1] == pytest.approx(per_dof[0], rel=0.15)  # linear: no n^(4/3)
