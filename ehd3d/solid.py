@@ -24,23 +24,39 @@ Solvers (``solver=``):
     triangular solves. Memory grows like n^(4/3) in 3D.
 ``"iterative"``
     Krylov with algebraic multigrid, memory linear in n. The displacement form
-    (symmetric positive definite): CG preconditioned by GAMG (smoothed
-    aggregation) with the rigid-body modes as its near-nullspace. The mixed
+    (symmetric positive definite): CG preconditioned by BoomerAMG. The mixed
     form (symmetric indefinite, [[A, B^T], [B, -C]], C = M_p / lambda):
     MINRES with the block-diagonal preconditioner diag(A, (1/(2G) + 1/lambda) M_p)
     (the pressure Schur complement C + B A^-1 B^T is spectrally equivalent to
     that scaled pressure mass matrix M_p, uniformly in lambda, up to lambda =
-    infinity), A by one GAMG V-cycle with the rigid-body near-nullspace, M_p
-    by Jacobi. The blocks are a PETSc MatNest on the collapsed displacement
-    (block size gdim) and pressure spaces, so A is stored once and GAMG sees
-    its node blocks. Each solve starts from the previous solution and stops
-    at ``rtol`` relative to the (preconditioned) norm of the load; a solve
-    that does not get there in ``max_it`` iterations, or breaks down, is a
-    RuntimeError (raised on every rank: the KSP's reason is collective).
+    infinity): A by one BoomerAMG V-cycle, M_p by six Chebyshev-Jacobi steps
+    on its known spectrum. BoomerAMG's classical coarsening with a strong
+    threshold of 0.8 follows the layer's thin cells (aspect ratios up to 700
+    on fig3b's meshes), where smoothed aggregation (GAMG, which uses the
+    rigid-body near-nullspace that is attached to A) needed 3 to 6 times the
+    iterations. The blocks form a PETSc MatNest on the collapsed displacement
+    (block size gdim) and pressure spaces; A is held in BoomerAMG's format,
+    B^T as B's transpose.
 
-:func:`auto_layer_solver` is the rule that picks one by size. PETSc options
-with the prefix ``solid_`` (e.g. ``-solid_fieldsplit_u_pc_gamg_threshold``)
-override the settings.
+    Each solve starts from the combination of the previous solutions whose
+    images best match the new load (least squares; in a coupling the loads
+    converge, and most of each load is in that span) and stops when its
+    preconditioned residual is below ``rtol`` times that of the load; with
+    ``adaptive`` (the coupling's setting) a solve stops earlier, at
+    ADAPTIVE_ETA of its own initial residual if that is larger: the last
+    solves of a converging coupling start close to their answer and so still
+    end at ``rtol``. After the KSP stops, the true residual |b - A x| is
+    checked against the target (a Krylov recurrence can go on falling below
+    round-off while the true residual stalls). A solve that does not converge
+    in ``max_it`` iterations, breaks down or stagnates is a RuntimeError,
+    raised on every rank (the KSP's reason and the residual norms are
+    collective). ``stats`` holds the iterations and time of every solve.
+
+The "auto" choice is :func:`geo.resources.layer_solver_for` (re-exported
+here): direct where the run's estimate with it fits the memory limit, else
+iterative. PETSc options with the prefix ``solid_`` (e.g.
+``-solid_fieldsplit_u_pc_hypre_boomeramg_strong_threshold``) override the
+settings.
 """
 from __future__ import annotations
 
@@ -242,7 +258,7 @@ class Solid:
         self._from = None
 
     def _setup_cg(self):
-        """Displacement form: CG + GAMG with the rigid-body near-nullspace."""
+        """Displacement form: CG + BoomerAMG (the rigid-body near-nullspace attached for GAMG)."""
         eps = self._eps
         u, v = ufl.TrialFunction(self.S), ufl.TestFunction(self.S)
         a = (2 * self.G * ufl.inner(eps(u), eps(v)) + self.lam * ufl.div(u) * ufl.div(v)) * ufl.dx
@@ -262,7 +278,7 @@ class Solid:
         self._from = None
 
     def _setup_minres(self):
-        """Mixed form: MINRES, block-diagonal preconditioner diag(GAMG(A), Jacobi((1/2G + 1/lambda) M_p))."""
+        """Mixed form: MINRES, block-diagonal preconditioner diag(AMG(A), Chebyshev((1/2G + 1/lambda) M_p))."""
         eps = self._eps
         V, umap = self.S.sub(0).collapse()
         Q, pmap = self.S.sub(1).collapse()
@@ -461,5 +477,5 @@ class Solid:
         if why is not None:
             raise RuntimeError(
                 f"layer solve ({ksp.getType()}, {self.formulation} form) did not converge: {why}; asked "
-                f"for rtol {rtol:g}, max_it {self.max_it}; use the direct layer solver "
+                f"for rtol {rtol:g}, max_it {ksp.getTolerances()[3]}; use the direct layer solver "
                 f"(--layer-solver direct) or a larger layer_rtol")
