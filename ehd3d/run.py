@@ -501,7 +501,7 @@ def _gap_png(path: Path, xm, gm, gr, scene, info):
     fig = Figure(figsize=(7.0, 4.6))
     FigureCanvasAgg(fig)
     ax, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw=dict(height_ratios=[3, 1]))
-    label3 = "2D reference" if scene.dimension == 2 else "3D reference (z = 0)"
+    label3 = ("2D reference" if scene.dimension == 2 else "3D reference (z = 0)") + f", {info['fluid_model']}"
     ax.plot(xm, gm, "o-", ms=3, label=label3)
     ax.plot(xm, gr, "k--", label="reduced model")
     ax.axhline(1.0, color="0.7", lw=0.8)
