@@ -187,12 +187,12 @@ def test_geo_mesh_takes_a_long_legal_name_and_replaces_its_own_output(tmp_path):
 
 def test_sigterm_leaves_the_previous_result_and_no_temporary(previous, tmp_path):
     out = _fresh_copy(previous, tmp_path)
-    p = subprocess.Popen([sys.executable, "-m", "ehd3d", "run", str(SCENE_2D), "--level", "medium", "--out", str(out)],
+    p = subprocess.Popen([sys.executable, "-m", "ehd3d", "run", str(SCENE_2D), "--level", "fine", "--out", str(out)],
                          cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while not list(tmp_path.glob(".ehd-new-*")):
-        assert p.poll() is None and time.time() < deadline, p.communicate()
-        time.sleep(0.02)
+    for line in p.stdout:  # signal it inside the coupling loop (mesh built, layer factorised, outputs half-way)
+        if line.startswith("coupling   1"):
+            break
+    assert list(tmp_path.glob(".ehd-new-*")), "the run should be building its output beside the target"
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 143 and "nothing of this run was kept" in err
