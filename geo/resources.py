@@ -19,8 +19,12 @@ the validation's run.json records for MUMPS LU in both fields, and
   11.3 GB for the coarse, medium and fine levels (validation: 0.46, 1.21, 11.2);
 * 3D layer, iterative (MINRES/CG with BoomerAMG): linear in the unknowns,
   ITER3D_KB_PER_DOF kB per unknown (the Q2 matrix, BoomerAMG's copy and
-  hierarchy: about 60 bytes per matrix entry, 170 entries per row), measured
-  9.2 and 10.3 kB on the medium and fine levels;
+  hierarchy: about 60 bytes per matrix entry, 170 entries per row, most of it
+  BoomerAMG's conversion of the matrix), measured 9.2, 10.5 and 10.45 kB on the
+  medium and fine levels and on a 671 000-unknown layer (on one rank 10.0 kB on
+  the fine level). So the finer level (2.16 million layer unknowns) needs about
+  22 GB with the lubrication film, and 63 GB with Navier-Stokes (its LU alone
+  about 41 GB);
 * 2D: n log n: 2 kB x n x max(1, log2(n) / 15) for all unknowns (fine: 61 MB,
   measured 58); an iterative 2D layer is counted as LU too (an upper bound).
 
