@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="output directory (new, empty, or an earlier output of ehd3d)")
     r.add_argument("--no-fields", action="store_true", help="skip the VTX field files")
     r.add_argument("--no-png", action="store_true", help="skip the PNG pictures")
-    r.add_argument("--nu", type=float, help="override the layer's Poisson ratio, in [0, 0.5) (stability sweeps)")
+    r.add_argument("--nu", type=float, help="override the layer's Poisson ratio, in [0, 0.5] (0.5: the mixed form, incompressible)")
     r.add_argument("--flow-factor", type=float, help="flow rate over the design's, in (0, 1e6]; outlet pressure held")
     r.add_argument("--thin-floor", type=float, help="override the mesh's thin-spot floor, in (0, 1) of max Delta")
     r.add_argument("--layer-ends", choices=LAYER_ENDS, help="override the layer's end faces")
