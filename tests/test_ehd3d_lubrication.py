@@ -15,6 +15,7 @@ from scipy.integrate import quad  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 from fsi_meshes import slab  # noqa: E402
+from ranks import assert_same_solve, serial_on_root, summary  # noqa: E402
 
 import ehd_reduced as er  # noqa: E402
 from ehd3d import units  # noqa: E402
@@ -223,33 +224,12 @@ def test_stokes_model_is_navier_stokes_without_the_convective_term():
 
 
 # ------------------------------------------------------------------ ranks
-_SERIAL = {}
-
-
 def _bb(s):
     return 0.5 + 0.4 * np.sin(np.pi * np.asarray(s) / 5.0)
 
 
 def _cases():
     return {"2d-slip": dict(nx=40, bb=_bb), "3d": dict(nx=10, W=5.0)}
-
-
-def _serial_reference(world, name):
-    """The 1-rank solve on rank 0 (COMM_SELF), sent to every rank; the other rank waits idle."""
-    import time
-    if name not in _SERIAL:
-        out = None
-        if world.rank == 0:
-            try:
-                xs, g, res, _ = _coupled("lubrication", comm=MPI.COMM_SELF, tol=1e-11, **_cases()[name])
-                out = ("ok", xs, g, res.p_in, res.iterations)
-            except Exception as exc:  # never leave rank 1 waiting
-                out = ("error", repr(exc))
-        req = world.Ibarrier()
-        while not req.Test():
-            time.sleep(0.005)
-        _SERIAL[name] = world.bcast(out, root=0)
-    return _SERIAL[name]
 
 
 @pytest.mark.mpi
@@ -264,10 +244,6 @@ def test_one_and_two_ranks_agree(name):
     xs, g, res, pb = _coupled("lubrication", comm=world, tol=1e-11, **_cases()[name])
     owned = world.allgather(len(pb.lub_transfer[1][0]))
     assert min(owned) > 0, owned  # each rank owns interface dofs of the layer
-    serial = _serial_reference(world, name)
-    assert serial[0] == "ok", serial
-    _, xs_s, g_s, p_s, it_s = serial
-    np.testing.assert_allclose(xs, xs_s, rtol=0, atol=1e-12)
-    assert np.abs(g - g_s).max() < 1e-9
-    assert res.p_in == pytest.approx(p_s, rel=1e-10)
-    assert res.iterations == it_s
+    serial = serial_on_root(world, ("lubrication", name), lambda comm: summary(
+        *_coupled("lubrication", comm=comm, tol=1e-11, **_cases()[name])[:3]))
+    assert_same_solve(summary(xs, g, res), serial)

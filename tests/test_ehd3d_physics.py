@@ -20,6 +20,7 @@ from petsc4py import PETSc  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 from fsi_meshes import slab  # noqa: E402
+from ranks import assert_same_solve, serial_on_root, summary  # noqa: E402
 
 import ehd_reduced as er  # noqa: E402
 from ehd3d import units  # noqa: E402
@@ -153,28 +154,6 @@ def test_coupled_2d_mesh_convergence_order():
     assert 1.6 < slope < 2.6, (err, slope)
 
 
-_SERIAL = {}
-
-
-def _serial_reference(world):
-    """The 1-rank solve, on rank 0 with COMM_SELF (once per session), sent to every rank.
-    The other rank waits without spinning, so the solve has a core to itself."""
-    import time
-    if "ref" not in _SERIAL:
-        out = None
-        if world.rank == 0:
-            try:
-                xs_s, g_s, _, res_s, _ = _coupled_2d(40, _xi, comm=MPI.COMM_SELF, tol=1e-11)
-                out = ("ok", xs_s, g_s, res_s.p_in, res_s.iterations)
-            except Exception as exc:  # never leave rank 1 waiting
-                out = ("error", repr(exc))
-        req = world.Ibarrier()
-        while not req.Test():
-            time.sleep(0.005)
-        _SERIAL["ref"] = world.bcast(out, root=0)
-    return _SERIAL["ref"]
-
-
 @pytest.mark.mpi
 @pytest.mark.parametrize("split", [False, True], ids=["partitioner", "fluid|layer"])
 def test_one_and_two_ranks_agree(split):
@@ -192,13 +171,10 @@ def test_one_and_two_ranks_agree(split):
         assert owned[0][1] == owned[1][0] == 0 and owned[0][0] > 0 and owned[1][1] > 0, owned
     else:
         assert all(min(o) > 0 for o in owned), owned  # each rank owns fluid, layer and interface points
-    serial = _serial_reference(world)
-    assert serial[0] == "ok", serial
-    _, xs_s, g_s, p_s, it_s = serial
-    np.testing.assert_allclose(xs_w, xs_s, rtol=0, atol=1e-12)
-    assert np.abs(g_w - g_s).max() < 1e-9
-    assert res_w.p_in == pytest.approx(p_s, rel=1e-10)
-    assert res_w.iterations == it_s
+    def serial(comm):
+        xs_s, g_s, _, res_s, _ = _coupled_2d(40, _xi, comm=comm, tol=1e-11)
+        return summary(xs_s, g_s, res_s)
+    assert_same_solve(summary(xs_w, g_w, res_w), serial_on_root(world, "navier-stokes", serial))
 
 
 def _bb(s):
