@@ -332,6 +332,21 @@ def _closure_point(prob):
     return None
 
 
+def _damped_update(p, dp, XI, a, X):
+    """The damped Newton update of all three Newton solvers: ``(p + s dp, s)`` with the
+    largest s of 1, 1/2, 1/4, ... that keeps the gap 1 + a XI p above ``_G_CLOSED`` and
+    p finite at every node. Below s = 1e-8 it gives up (_NotConverged at the node
+    where the current gap is smallest)."""
+    step = 1.0
+    while True:
+        trial = p + step * dp
+        if model.gap(trial, XI, a).min() > _G_CLOSED and np.isfinite(trial).all():
+            return trial, step
+        step *= 0.5
+        if step < 1e-8:
+            raise _NotConverged("Newton step cannot keep the gap positive", X[int(np.argmin(model.gap(p, XI, a)))])
+
+
 # ---------------------------------------------------------------- Chebyshev
 def _newton_dense(prob, X, XI, BB, D, p, pb, max_iter=60):
     n = X.size
@@ -348,16 +363,7 @@ def _newton_dense(prob, X, XI, BB, D, p, pb, max_iter=60):
             dp = np.linalg.solve(J, -R)
         except np.linalg.LinAlgError:
             raise _NotConverged("singular Newton matrix", X[int(np.argmax(np.abs(R)))]) from None
-        step = 1.0
-        while True:
-            trial = p + step * dp
-            if np.all(model.gap(trial, XI, prob.a) > _G_CLOSED) and np.all(np.isfinite(trial)):
-                break
-            step *= 0.5
-            if step < 1e-8:
-                raise _NotConverged("Newton step cannot keep the gap positive",
-                                    X[int(np.argmin(model.gap(p, XI, prob.a)))])
-        p = trial
+        p, step = _damped_update(p, dp, XI, prob.a, X)
         size = np.abs(step * dp).max()
         scale = max(1.0, np.abs(p).max())
         if size <= 1e-14 * scale * n or (step == 1.0 and size <= 1e-12 * scale and size >= 0.5 * last):
@@ -449,17 +455,7 @@ def _hs_newton(prob, X, p, max_iter=60, loose=False):
         ab[1, :-1] = -1.0 - h / 6.0 * (dfl + 4.0 * dfm * (0.5 + h / 8.0 * dfl))
         ab[0, 1:] = 1.0 - h / 6.0 * (4.0 * dfm * (0.5 - h / 8.0 * dfr) + dfr)
         dp = solve_banded((0, 1), ab, -R, check_finite=False)
-        step = 1.0
-        while True:
-            trial = p + step * dp
-            gt = model.gap(trial, XI, a)
-            if gt.min() > _G_CLOSED and np.isfinite(trial).all():
-                break
-            step *= 0.5
-            if step < 1e-8:
-                raise _NotConverged("Newton step cannot keep the gap positive",
-                                    X[int(np.argmin(model.gap(p, XI, a)))])
-        p = trial
+        p, step = _damped_update(p, dp, XI, a, X)
         size = np.abs(step * dp).max()
         scale = max(1.0, np.abs(p).max())
         # quadratic convergence: a step of 1e-7 leaves an error of order 1e-14
@@ -664,12 +660,7 @@ def _solve_fd(prob, n=1001, tol=1e-10, max_iter=100):
             break
         ab = _fd_jacobian(prob, g, Dp, A, XI, BB, hstep)
         dp = solve_banded((1, 2), ab, -R, check_finite=False)
-        step = 1.0
-        while not np.all(model.gap(p + step * dp, XI, a) > _G_CLOSED):
-            step *= 0.5
-            if step < 1e-8:
-                raise _NotConverged("Newton step cannot keep the gap positive", X[int(np.argmin(g))])
-        p = p + step * dp
+        p, step = _damped_update(p, dp, XI, a, X)
         if step == 1.0 and np.abs(dp).max() <= 1e-13 * max(1.0, np.abs(p).max()):
             break  # the update is at roundoff level: the residual cannot fall further at this n
     else:

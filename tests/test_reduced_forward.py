@@ -291,3 +291,23 @@ def test_tiny_kappa_solves_with_a_finite_error_estimate():
     assert r.p[0] == pytest.approx(p_in, rel=1e-9)
     assert np.isfinite(r.error_estimate) and r.error_estimate <= 1e-9 * p_in
     assert abs(r.p[0] - p_in) <= 10 * r.error_estimate
+
+
+def test_damped_update_halves_until_the_gap_stays_positive():
+    # the one line search of the three Newton solvers: gap 1 + a xi p with a = 1, xi = 1
+    from ehd_reduced.forward import _damped_update, _NotConverged
+    X = np.array([0.0, 1.0, 2.0])
+    XI = np.ones(3)
+    p = np.array([1.0, 0.5, 0.0])  # gaps 2, 1.5, 1
+    dp = np.array([-4.0, 0.0, 0.0])  # full step: gap -2; half: 0; quarter: 1 > 0
+    new, step = _damped_update(p, dp, XI, 1.0, X)
+    assert step == 0.25
+    np.testing.assert_array_equal(new, [0.0, 0.5, 0.0])
+    new, step = _damped_update(p, np.array([0.1, 0.1, 0.1]), XI, 1.0, X)  # harmless: taken whole
+    assert step == 1.0
+    np.testing.assert_array_equal(new, p + 0.1)
+    with pytest.raises(_NotConverged, match="cannot keep the gap positive") as ei:  # no step keeps the gap open
+        _damped_update(p, np.array([0.0, 0.0, -np.inf]), XI, 1.0, X)
+    assert ei.value.x == 2.0  # where the current gap is smallest
+    with pytest.raises(_NotConverged):  # a step to NaN is never taken
+        _damped_update(p, np.array([np.nan, 0.0, 0.0]), XI, 1.0, X)
