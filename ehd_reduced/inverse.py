@@ -374,8 +374,7 @@ def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0,
         with np.errstate(divide="ignore", invalid="ignore"):
             return -0.25 * gz * (12.0 + t) / (3.0 + t)
     bb_fn, steps, changing = _regularise_slip(raw, lo, hi, xg, b_cap, regularize, "A", _slip_reason_a(g, P, dP, b_cap))
-    fwd = solve(xi_c.func if xi_c.kind == "callable" else (xi_c.value if xi_c.kind == "constant" else xi_c.ys),
-                bb_fn, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=xg, interp=interp,
+    fwd = solve(xi_c, bb_fn, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=xg, interp=interp,
                 max_memory=max_memory)
     return _design("A", xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, acc, tol, xi_c, bb_fn)
 
@@ -488,8 +487,7 @@ def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1
     beta_f, phi0_f = beta * scale, phi0 * scale
     a_f = phi0_f / gamma
     p0_bar = (g_out - 1.0) / (a_f * float(xi_fn(np.array([hi]))[0]))
-    bb_in = bb.func if bb.kind == "callable" else (bb.value if bb.kind == "constant" else bb.ys)
-    fwd = solve(xi_fn, bb_in, gamma=gamma, kappa=kappa, phi0=phi0_f, p0_bar=p0_bar, x=xg, interp=interp,
+    fwd = solve(xi_fn, bb, gamma=gamma, kappa=kappa, phi0=phi0_f, p0_bar=p0_bar, x=xg, interp=interp,
                 max_memory=max_memory)
     return _design("B", xg, g, fwd, gamma, kappa, beta_f, phi0_f, p0_bar, steps, changing, acc, tol, xi_fn, bb)
 

@@ -141,3 +141,33 @@ def test_system_from_lame_parameters():
     assert s.dimensionless().phi0 == pytest.approx(TABLE1.dimensionless().phi0)
     with pytest.raises(ValueError, match=r"G must be > 0 \(Pa\)"):
         type(TABLE1).from_lame(lam=1e3, G=0.0, L=0.05, H=10e-6, Delta_max=1e-3, mu=1e-3, rho=1e3, Q=6.25e-10)
+
+
+def test_coefficient_instance_is_reused_not_rebuilt():
+    from ehd_reduced._coef import coefficient
+    calls = []
+
+    def xi(z):
+        calls.append(np.size(z))
+        return 1.0 + 0.1 * np.sin(z)
+    c = coefficient("xi", xi, lo=-5.0, hi=5.0)
+    assert calls == [257]  # validated once, on its probe
+    assert coefficient("xi", c, lo=-5.0, hi=5.0) is c
+    assert calls == [257]  # not probed again: already validated for these bounds
+    s = coefficient("b_over_H", 0.5 + 0 * X, lo=-5.0, hi=5.0, x=X, allow_zero=True)
+    assert coefficient("b_over_H", s, lo=-5.0, hi=5.0, x=X, allow_zero=True) is s
+    # stricter bounds than it was checked for: its values are checked again
+    with pytest.raises(ValueError, match="b_over_H must be <= 0.1; got 0.5"):
+        coefficient("b_over_H", s, lo=-5.0, hi=5.0, allow_zero=True, upper=0.1)
+    z = coefficient("b_over_H", 0.0, lo=-5.0, hi=5.0, allow_zero=True)
+    with pytest.raises(ValueError, match="xi must be > 0; got 0.0"):
+        coefficient("xi", z, lo=-1.0, hi=1.0)
+    # another domain or another interpolation: refused
+    with pytest.raises(ValueError, match=r"built for the domain \[-5.0, 5.0\], not \[-1, 1\]"):
+        coefficient("xi", c, lo=-1.0, hi=1.0)
+    with pytest.raises(ValueError, match="interpolated by 'pchip', not 'linear'"):
+        coefficient("b_over_H", s, lo=-5.0, hi=5.0, interp="linear", allow_zero=True)
+    # solve takes one as it is (the same object is its xi_at)
+    r = solve(c, s, x=X, **KW)
+    assert r.xi_at is c and r.b_over_H_at is s
+    assert len(calls) > 1 and 257 not in calls[1:]  # evaluated by the solver, never probed again
