@@ -1,11 +1,16 @@
-"""Interface quasi-Newton with an inverse Jacobian from a least-squares model
-(IQN-ILS; Degroote, Bathe & Vierendeels, Comput. Struct. 87, 2009), and Aitken
-relaxation, for a fixed point d = S(F(d)) on the interface displacement.
+"""The coupling loop (:func:`fixed_point`) and its accelerators: interface
+quasi-Newton with an inverse Jacobian from a least-squares model (IQN-ILS; Degroote, Bathe & Vierendeels, Comput. Struct. 87, 2009), and Aitken
+relaxation, for a fixed point d = S(F(d)) on the interface displacement. Both
+coupled problems (:class:`ehd3d.problem.FSIProblem`,
+:class:`ehd3d.lubrication.LubricationProblem`) iterate with :func:`fixed_point`.
 
 The vectors are replicated on every rank, so the small least-squares problems
 are solved identically everywhere.
 """
 from __future__ import annotations
+
+import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,3 +63,59 @@ def accelerator(name: str):
     if name == "aitken":
         return Aitken()
     raise ValueError(f"coupling must be 'iqn-ils' or 'aitken'; got {name!r}")
+
+
+# ------------------------------------------------------------------ the coupling loop
+class CouplingError(RuntimeError):
+    """The coupling failed (diverged, a non-finite residual, out of iterations); ``history``
+    holds one dict per iteration done."""
+
+    def __init__(self, msg, history):
+        super().__init__(msg)
+        self.history = history
+
+
+@dataclass
+class FixedPoint:
+    """A converged coupling: the last output ``x`` (the input's shape), the iterations
+    done and one history entry per iteration."""
+
+    x: np.ndarray
+    iterations: int
+    history: list
+
+
+def fixed_point(evaluate, x0, *, tolerance=1e-8, max_iterations=30, coupling="iqn-ils", log=None,
+                label=lambda record: f"newton {record['newton']}"):
+    """The fixed point x = evaluate(x) by IQN-ILS or Aitken (``coupling``), from ``x0``.
+
+    ``evaluate(x)`` returns ``(x_out, record)``: the map's output (x's shape) and a dict
+    (``newton``, ``p_in``) that goes into this iteration's history entry, between its
+    ``residual`` and ``elapsed_s``. Residual |x_out - x| / |x_out|; converged when it is
+    below ``tolerance``: returns :class:`FixedPoint` with that output. Every iteration
+    logs one line (``label(record)`` in its middle). CouplingError (with the history) if
+    the residual is not finite, if from the 4th iteration on it exceeds 10 x the first
+    one's (divergence), or after ``max_iterations`` without convergence."""
+    log = log or (lambda *a: None)
+    t_start = time.perf_counter()
+    x = np.array(x0, dtype=float)
+    shape = x.shape
+    acc = accelerator(coupling)
+    history = []
+    for k in range(1, max_iterations + 1):
+        out, record = evaluate(x)
+        res = float(np.linalg.norm(out - x) / max(np.linalg.norm(out), 1e-300))
+        history.append(dict(iteration=k, residual=res, **record, elapsed_s=time.perf_counter() - t_start))
+        p_in = record.get("p_in")
+        log(f"coupling {k:3d}  residual {res:.3e}  {label(record)}  p_in {p_in:.6g} Pa  "
+            f"elapsed {time.perf_counter() - t_start:.1f} s")
+        if not np.isfinite(res):
+            raise CouplingError(f"coupling residual is not finite at iteration {k}", history)
+        if res < tolerance:
+            return FixedPoint(out, k, history)
+        if k >= 4 and res > 10 * history[0]["residual"]:
+            raise CouplingError(f"coupling diverges: residual {res:.2e} at iteration {k} vs "
+                                f"{history[0]['residual']:.2e} at the first", history)
+        x = acc.step(x.ravel(), np.asarray(out).ravel()).reshape(shape)
+    raise CouplingError(f"coupling did not reach {tolerance:g} in {max_iterations} iterations "
+                        f"(last residual {history[-1]['residual']:.2e})", history)

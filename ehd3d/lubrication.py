@@ -86,8 +86,8 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from . import interface as itf
-from .coupling import accelerator
-from .problem import CouplingError, FSIProblem, Result
+from .coupling import fixed_point
+from .problem import FSIProblem, Result
 from .units import density
 
 SIDE_WALLS = ("corrected", "neglected")
@@ -515,44 +515,30 @@ class LubricationProblem(FSIProblem):
 
     # -------------------------------------------------------------- solve
     def solve(self, d0=None, p_in0=None, *, tolerance=1e-8, max_iterations=30, coupling="iqn-ils"):
-        """Coupling iterations from d0: interface vertex displacements (N x gdim, canonical
-        order, e.g. the reduced model's) or the coupling vector; p_in0 is not needed (the
-        film's p_in is exact for every gap) and is ignored. Converged when the change of the
-        coupling vector (u_y and the in-plane components at the film nodes) is below
-        ``tolerance`` relative to it."""
-        t_start = time.perf_counter()
+        """Coupling iterations (:func:`ehd3d.coupling.fixed_point`) from d0: interface vertex
+        displacements (N x gdim, canonical order, e.g. the reduced model's) or the coupling
+        vector; p_in0 is not needed (the film's p_in is exact for every gap) and is ignored.
+        Converged when the change of the coupling vector (u_y and the in-plane components at
+        the film nodes) is below ``tolerance`` relative to it."""
         shape = (self.fluid.keys.shape[0], len(self.components))
         u = np.zeros(shape) if d0 is None else self.film_guess(d0)
         if not self.in_plane:
             u[:, 1:] = 0.0
-        acc = accelerator(coupling)
-        history = []
-        for k in range(1, max_iterations + 1):
+
+        def step(u):
             out, its = self.evaluate(u)
             if not self.in_plane:
                 out[:, 1:] = 0.0
-            p_in = float(self.fluid.p_in)
-            r = out - u
-            res = float(np.linalg.norm(r) / max(np.linalg.norm(out), 1e-300))
-            history.append(dict(iteration=k, residual=res, newton=its, p_in=p_in,
-                                elapsed_s=time.perf_counter() - t_start))
-            self.log(f"coupling {k:3d}  residual {res:.3e}  film  p_in {p_in:.6g} Pa  "
-                     f"elapsed {time.perf_counter() - t_start:.1f} s")
-            if not np.isfinite(res):
-                raise CouplingError(f"coupling residual is not finite at iteration {k}", history)
-            if res < tolerance:
-                # the film on the converged interface (so pressure, load and gap belong together)
-                self.u = out
-                self.fluid.solve(out[:, 0], inplane=out[:, 1:] if self.in_plane else None)
-                d = self.interface_displacement()
-                self.fluid.stats["estimates"] = self.estimates()
-                return Result(True, k, history, self.x_if, d, float(self.fluid.p_in), dict(self.times))
-            if k >= 4 and res > 10 * history[0]["residual"]:
-                raise CouplingError(f"coupling diverges: residual {res:.2e} at iteration {k} vs "
-                                    f"{history[0]['residual']:.2e} at the first", history)
-            u = acc.step(u.ravel(), out.ravel()).reshape(shape)
-        raise CouplingError(f"coupling did not reach {tolerance:g} in {max_iterations} iterations "
-                            f"(last residual {history[-1]['residual']:.2e})", history)
+            return out, dict(newton=its, p_in=float(self.fluid.p_in))
+
+        fp = fixed_point(step, u, tolerance=tolerance, max_iterations=max_iterations, coupling=coupling,
+                         log=self.log, label=lambda record: "film")
+        # the film on the converged interface (so pressure, load and gap belong together)
+        self.u = out = fp.x
+        self.fluid.solve(out[:, 0], inplane=out[:, 1:] if self.in_plane else None)
+        d = self.interface_displacement()
+        self.fluid.stats["estimates"] = self.estimates()
+        return Result(True, fp.iterations, fp.history, self.x_if, d, float(self.fluid.p_in), dict(self.times))
 
     # -------------------------------------------------------------- what is left out
     def estimates(self) -> dict:

@@ -43,7 +43,7 @@ from dolfinx import fem
 from dolfinx import mesh as dmesh
 
 from . import interface as itf
-from .coupling import accelerator
+from .coupling import CouplingError, fixed_point  # noqa: F401  (CouplingError: ehd3d.problem's API)
 from .fluid import Fluid
 from .regions import boundary_facets
 from .solid import Solid
@@ -74,12 +74,6 @@ class Physics:
 
 
 FLUID_MODELS = ("navier-stokes", "stokes", "lubrication")
-
-
-class CouplingError(RuntimeError):
-    def __init__(self, msg, history):
-        super().__init__(msg)
-        self.history = history
 
 
 @dataclass
@@ -312,31 +306,20 @@ class FSIProblem:
 
     # ------------------------------------------------------------ solve
     def solve(self, d0=None, p_in0=None, *, tolerance=1e-8, max_iterations=30, coupling="iqn-ils"):
-        """Coupling iterations from the interface displacement d0 (N x gdim, canonical order)."""
-        t_start = time.perf_counter()
+        """Coupling iterations (:func:`ehd3d.coupling.fixed_point`) from the interface
+        displacement d0 (N x gdim, canonical order); each starts the fluid's Newton from
+        the last inlet pressure."""
         N = self.x_if.shape[0]
         d = np.zeros((N, self.gdim)) if d0 is None else np.array(d0, dtype=float).reshape(N, self.gdim)
-        p_in = self.phys.p0 if p_in0 is None else float(p_in0)
-        acc = accelerator(coupling)
-        history = []
-        for k in range(1, max_iterations + 1):
-            d_out, its = self.evaluate(d, p_in)
-            p_in = float(self.fluid.p_in.value)
-            r = d_out - d
-            res = float(np.linalg.norm(r) / max(np.linalg.norm(d_out), 1e-300))
-            history.append(dict(iteration=k, residual=res, newton=its, p_in=p_in,
-                                elapsed_s=time.perf_counter() - t_start))
-            self.log(f"coupling {k:3d}  residual {res:.3e}  newton {its}  p_in {p_in:.6g} Pa  "
-                     f"elapsed {time.perf_counter() - t_start:.1f} s")
-            if not np.isfinite(res):
-                raise CouplingError(f"coupling residual is not finite at iteration {k}", history)
-            if res < tolerance:
-                self.d = d_out
-                self.move_fluid(d_out)
-                return Result(True, k, history, self.x_if, d_out, p_in, dict(self.times))
-            if k >= 4 and res > 10 * history[0]["residual"]:
-                raise CouplingError(f"coupling diverges: residual {res:.2e} at iteration {k} vs "
-                                    f"{history[0]['residual']:.2e} at the first", history)
-            d = acc.step(d.ravel(), d_out.ravel()).reshape(N, self.gdim)
-        raise CouplingError(f"coupling did not reach {tolerance:g} in {max_iterations} iterations "
-                            f"(last residual {history[-1]['residual']:.2e})", history)
+        p_in = [self.phys.p0 if p_in0 is None else float(p_in0)]
+
+        def step(d):
+            d_out, its = self.evaluate(d, p_in[0])
+            p_in[0] = float(self.fluid.p_in.value)
+            return d_out, dict(newton=its, p_in=p_in[0])
+
+        fp = fixed_point(step, d, tolerance=tolerance, max_iterations=max_iterations, coupling=coupling,
+                         log=self.log)
+        self.d = fp.x
+        self.move_fluid(fp.x)
+        return Result(True, fp.iterations, fp.history, self.x_if, fp.x, p_in[0], dict(self.times))

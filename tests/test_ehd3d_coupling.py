@@ -1,5 +1,6 @@
 """The coupling accelerators (ehd3d.coupling) on fixed-point problems with a known
-answer, and the coupling loop's failure branches (ehd3d.problem.FSIProblem.solve).
+answer, and the one coupling loop (ehd3d.coupling.fixed_point) with its failure branches,
+through both coupled problems (FSIProblem.solve and LubricationProblem.solve).
 
 The accelerators are pure numpy, so those tests also run on the host. For an
 affine map H(x) = A x + b in R^n, IQN-ILS's least-squares model is exact once it
@@ -95,6 +96,28 @@ def test_accelerator_names():
 
 
 # ---------------------------------------------------------------- the coupling loop
+def test_fixed_point_records_each_iteration_and_logs_one_line():
+    """ehd3d.coupling.fixed_point alone (numpy only): the history entries carry the map's
+    record between the residual and the time, one log line per iteration with the label."""
+    from ehd3d.coupling import fixed_point
+    A, b, xs = _affine(6, 0.5, seed=2)
+    lines, calls = [], []
+
+    def step(x):
+        calls.append(x.shape)
+        return (A @ x.ravel() + b).reshape(3, 2), dict(newton=len(calls), p_in=10.0 * len(calls))
+
+    fp = fixed_point(step, np.zeros((3, 2)), tolerance=1e-12, log=lines.append, label=lambda r: f"n{r['newton']}")
+    assert np.abs(fp.x.ravel() - xs).max() < 1e-10 * np.abs(xs).max()
+    assert set(calls) == {(3, 2)} and fp.x.shape == (3, 2)  # the input's shape throughout
+    assert len(lines) == len(fp.history) == fp.iterations == len(calls) <= 8
+    h = fp.history[2]
+    assert list(h) == ["iteration", "residual", "newton", "p_in", "elapsed_s"]
+    assert (h["iteration"], h["newton"], h["p_in"]) == (3, 3, 30.0)
+    assert lines[2].startswith("coupling   3  residual ") and "  n3  p_in 30 Pa  elapsed " in lines[2]
+    assert fp.history[-1]["residual"] < 1e-12 <= fp.history[-2]["residual"]
+
+
 def _fake_problem(evaluate, N=4, gdim=2):
     """An FSIProblem stand-in: the loop's collaborators only (no mesh, no solver)."""
     fluid = types.SimpleNamespace(p_in=types.SimpleNamespace(value=0.0))
@@ -104,20 +127,37 @@ def _fake_problem(evaluate, N=4, gdim=2):
     return pb
 
 
+def _fake_film_problem(evaluate, N=4, gdim=2):
+    """A LubricationProblem stand-in: the coupling vector is (film nodes x components)."""
+    fluid = types.SimpleNamespace(keys=np.zeros((N, 1)), p_in=0.0, stats={}, solve=lambda *a, **k: None)
+    pb = types.SimpleNamespace(x_if=np.zeros((N, gdim)), gdim=gdim, fluid=fluid, components=(1, 0),
+                               in_plane=True, log=lambda *a: None, times={}, film_guess=lambda d0: np.array(d0),
+                               estimates=lambda: {}, interface_displacement=lambda: pb.u.copy())
+    pb.evaluate = lambda u: (evaluate(u), 1)
+    return pb
+
+
 def _solve(pb, **kw):
+    if hasattr(pb, "components"):
+        from ehd3d.lubrication import LubricationProblem
+        return LubricationProblem.solve(pb, **kw)
     from ehd3d.problem import FSIProblem
     return FSIProblem.solve(pb, **kw)
 
 
+PROBLEMS = [pytest.param(_fake_problem, id="navier-stokes"), pytest.param(_fake_film_problem, id="lubrication")]
+
+
 @pytest.mark.dolfinx
+@pytest.mark.parametrize("fake", PROBLEMS)
 @pytest.mark.parametrize("coupling", ["iqn-ils", "aitken"])
-def test_coupling_loop_returns_the_fixed_point(coupling):
+def test_coupling_loop_returns_the_fixed_point(coupling, fake):
     pytest.importorskip("dolfinx")
     A, b, xs = _affine(8, 0.5, seed=7)
     if coupling == "aitken":
         A = 0.3 * np.eye(8) + 0.01 * A  # nearly a multiple of I: Aitken's secant is nearly exact
         xs = np.linalg.solve(np.eye(8) - A, b)
-    pb = _fake_problem(lambda d: (A @ d.ravel() + b).reshape(4, 2))
+    pb = fake(lambda d: (A @ d.ravel() + b).reshape(4, 2))
     res = _solve(pb, d0=np.zeros((4, 2)), tolerance=1e-12, max_iterations=30, coupling=coupling)
     assert res.converged and res.iterations <= (10 if coupling == "iqn-ils" else 20)
     assert np.abs(res.d_if.ravel() - xs).max() < 1e-10 * np.abs(xs).max()
@@ -125,7 +165,8 @@ def test_coupling_loop_returns_the_fixed_point(coupling):
 
 
 @pytest.mark.dolfinx
-def test_coupling_loop_raises_on_divergence():
+@pytest.mark.parametrize("fake", PROBLEMS)
+def test_coupling_loop_raises_on_divergence(fake):
     pytest.importorskip("dolfinx")
     from ehd3d.problem import CouplingError
     calls = []
@@ -134,7 +175,7 @@ def test_coupling_loop_raises_on_divergence():
         calls.append(1)
         return d + 1e3 ** len(calls)
 
-    pb = _fake_problem(growing)
+    pb = fake(growing)
     with pytest.raises(CouplingError, match=r"coupling diverges: residual .* at iteration 4") as exc:
         _solve(pb, d0=np.full((4, 2), 1e6), tolerance=1e-8, max_iterations=30)
     h = exc.value.history
@@ -142,8 +183,9 @@ def test_coupling_loop_raises_on_divergence():
 
 
 @pytest.mark.dolfinx
+@pytest.mark.parametrize("fake", PROBLEMS)
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
-def test_coupling_loop_raises_on_a_non_finite_residual(bad):
+def test_coupling_loop_raises_on_a_non_finite_residual(bad, fake):
     pytest.importorskip("dolfinx")
     from ehd3d.problem import CouplingError
     calls = []
@@ -155,16 +197,17 @@ def test_coupling_loop_raises_on_a_non_finite_residual(bad):
             out[1, 1] = bad
         return out
 
-    pb = _fake_problem(breaks)
+    pb = fake(breaks)
     with pytest.raises(CouplingError, match="not finite at iteration 3") as exc:
-        _solve(pb, tolerance=1e-14, max_iterations=30)
+        _solve(pb, d0=np.zeros((4, 2)), tolerance=1e-14, max_iterations=30)
     assert len(exc.value.history) == 3
 
 
 @pytest.mark.dolfinx
-def test_coupling_loop_raises_when_out_of_iterations():
+@pytest.mark.parametrize("fake", PROBLEMS)
+def test_coupling_loop_raises_when_out_of_iterations(fake):
     pytest.importorskip("dolfinx")
     from ehd3d.problem import CouplingError
-    pb = _fake_problem(lambda d: 0.5 * np.cos(d) + 1.0)
+    pb = fake(lambda d: 0.5 * np.cos(d) + 1.0)
     with pytest.raises(CouplingError, match=r"did not reach 1e-30 in 3 iterations \(last residual"):
-        _solve(pb, tolerance=1e-30, max_iterations=3)
+        _solve(pb, d0=np.zeros((4, 2)), tolerance=1e-30, max_iterations=3)
