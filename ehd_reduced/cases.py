@@ -33,14 +33,13 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from . import _validate as v
 from .forward import ForwardResult, solve
-from .inverse import inverse_b, inverse_c
-from .params import System, system as _system
+from .inverse import DesignResult, SlipDesign, inverse_b, inverse_c
+from .params import Dimensionless, System, system as _system
 
 KAPPA = 0.2
 P0_BAR_SLIP = 35.0  # outlet pressure of the paper's slip-patterning (a) cases
@@ -112,34 +111,67 @@ TARGETS = {
 
 @dataclass(frozen=True)
 class CaseResult:
-    """A paper case solved: the design (or given inputs) and its forward solution.
+    """A paper case solved: its design and its forward solution.
 
-    ``gap_target`` is the inverse-B target (None for the forward-only cases
-    fig2a and fig3a; for fig4a and fig5a it is the linear gap that the layer was
-    designed for before the slip was added). ``steps`` says how the case was built;
-    ``regularisation`` lists the regularisation steps that fired and ``accepted``
-    the misses of a target that the case accepts (figure 6's slip cap).
+    ``design`` is the inverse-B :class:`~ehd_reduced.inverse.DesignResult` (None
+    for the forward-only cases fig2a and fig3a); ``slip_design`` the inverse-C
+    :class:`~ehd_reduced.inverse.SlipDesign` that gave the slip (fig6a, fig6b;
+    else None); ``forward`` the case's :class:`~ehd_reduced.forward.ForwardResult`:
+    the design's own verifying solve, except for fig4a and fig5a, where it is the
+    forward solve of the designed layer with the slip added afterwards (and for
+    fig2a and fig3a). ``groups``: the system's dimensionless groups (before any
+    rescaling by the design). ``steps`` says how the case was built.
+
+    The rest are read-only views: ``x``, ``xi``, ``b_over_H``, ``gap``, ``gamma``,
+    ``kappa``, ``phi0``, ``p0_bar``, ``xi_at`` and ``b_over_H_at`` are the forward
+    solution's; ``gap_target`` the design's target (None without a design; for
+    fig4a and fig5a the linear gap that the layer was designed for before the slip
+    was added); ``beta`` the design's (rescaled) beta, else the system's;
+    ``regularisation`` lists the regularisation steps that fired (inverse C's
+    first, prefixed "inverse C") and ``accepted`` the misses of a target that the
+    case accepts (figure 6's slip cap).
     """
 
     name: str
     title: str
     system: str
     steps: tuple
-    x: np.ndarray
-    xi: np.ndarray
-    b_over_H: np.ndarray
-    gap: np.ndarray
-    gap_target: np.ndarray | None
-    gamma: float
-    kappa: float
-    beta: float
-    phi0: float
-    p0_bar: float
-    regularisation: tuple
     forward: ForwardResult = field(repr=False)
-    xi_at: Callable = field(repr=False, compare=False)
-    b_over_H_at: Callable = field(repr=False, compare=False)
-    accepted: tuple = ()
+    groups: Dimensionless
+    design: DesignResult | None = field(default=None, repr=False)
+    slip_design: SlipDesign | None = field(default=None, repr=False)
+
+    # the forward solution
+    x = property(lambda self: self.forward.x)
+    xi = property(lambda self: self.forward.xi)
+    b_over_H = property(lambda self: self.forward.b_over_H)
+    gap = property(lambda self: self.forward.gap)
+    gamma = property(lambda self: self.forward.gamma)
+    kappa = property(lambda self: self.forward.kappa)
+    phi0 = property(lambda self: self.forward.phi0)
+    p0_bar = property(lambda self: self.forward.p0_bar)
+    xi_at = property(lambda self: self.forward.xi_at, doc="the layer xi(x) of the forward solve, a callable")
+    b_over_H_at = property(lambda self: self.forward.b_over_H_at, doc="the slip b/H(x) of the forward solve")
+
+    @property
+    def gap_target(self) -> np.ndarray | None:
+        return None if self.design is None else self.design.gap_target
+
+    @property
+    def beta(self) -> float:
+        return self.groups.beta if self.design is None else self.design.beta
+
+    @property
+    def regularisation(self) -> tuple:
+        return self._from_designs("regularisation")
+
+    @property
+    def accepted(self) -> tuple:
+        return self._from_designs("accepted")
+
+    def _from_designs(self, what) -> tuple:
+        c = () if self.slip_design is None else tuple(f"inverse C {s}" for s in getattr(self.slip_design, what))
+        return c + (() if self.design is None else tuple(getattr(self.design, what)))
 
     def to_dict(self) -> dict:
         """JSON-ready summary: groups and arrays on x."""
@@ -191,39 +223,25 @@ def _run(name, system, x) -> CaseResult:
     d = sysm.dimensionless()
     xg = np.linspace(-1.0 / KAPPA, 1.0 / KAPPA, 1001) if x is None else v.grid("x", x, lo=-5.0, hi=5.0)
     common = dict(gamma=d.gamma, kappa=KAPPA, x=xg)
+    case = functools.partial(CaseResult, name=name, title=TITLES[name], system=sname, groups=d)
     if name in ("fig2a", "fig3a"):
         slip = slip_fig2a if name == "fig2a" else slip_fig3a
         fwd = solve(1.0, slip, phi0=d.phi0, p0_bar=P0_BAR_SLIP, **common)
-        return _case(name, sname, ("forward: uniform layer, patterned slip",), fwd, None, d.beta, (),
-                     lambda z: np.ones_like(np.asarray(z, dtype=float)), slip)
+        return case(steps=("forward: uniform layer, patterned slip",), forward=fwd)
     if name in ("fig4a", "fig5a"):
         des = inverse_b(TARGETS[name], 0.0, phi0=d.phi0, beta=d.beta, **common)
         slip = (lambda z: slip_fig4a(z)) if name == "fig4a" else slip_fig3a
         fwd = solve(des.xi_at, slip, phi0=des.phi0, p0_bar=des.p0_bar, **common)
-        return _case(name, sname, ("inverse B without slip for the linear gap", "forward with patterned slip"),
-                     fwd, des.gap_target, des.beta, des.regularisation, des.xi_at, slip)
-    steps = ["inverse B"]
-    slip = 0.0
+        return case(steps=("inverse B without slip for the linear gap", "forward with patterned slip"),
+                    forward=fwd, design=des)
+    steps, slip, c = ("inverse B",), 0.0, None
     if name in ("fig6a", "fig6b"):
         # the paper caps the slip near 10 H and accepts the shear that gives (section III.C)
         c = inverse_c(SHEAR_TARGET, TARGETS[name], kappa=KAPPA, x=xg, accept=("cap",))
         slip = c.b_over_H_at
-        steps = [f"inverse C for bottom shear {SHEAR_TARGET}", "inverse B with that slip"]
-        reg_c = tuple(f"inverse C {s}" for s in c.regularisation)
-        acc_c = tuple(f"inverse C {s}" for s in c.accepted)
-    else:
-        reg_c = acc_c = ()
+        steps = (f"inverse C for bottom shear {SHEAR_TARGET}", "inverse B with that slip")
     des = inverse_b(TARGETS[name], slip, phi0=d.phi0, beta=d.beta, **common)
-    bfun = slip if callable(slip) else (lambda z: np.zeros_like(np.asarray(z, dtype=float)))
-    return _case(name, sname, tuple(steps), des.forward, des.gap_target, des.beta, reg_c + des.regularisation,
-                 des.xi_at, bfun, acc_c + des.accepted)
-
-
-def _case(name, sname, steps, fwd, target, beta, reg, xi_at, b_at, accepted=()):
-    return CaseResult(name=name, title=TITLES[name], system=sname, steps=steps, x=fwd.x, xi=fwd.xi,
-                      b_over_H=fwd.b_over_H, gap=fwd.gap, gap_target=target, gamma=fwd.gamma, kappa=fwd.kappa,
-                      beta=beta, phi0=fwd.phi0, p0_bar=fwd.p0_bar, regularisation=tuple(reg), forward=fwd,
-                      xi_at=xi_at, b_over_H_at=b_at, accepted=tuple(accepted))
+    return case(steps=steps, forward=des.forward, design=des, slip_design=c)
 
 
 # ------------------------------------------------------------- figure 7

@@ -347,15 +347,9 @@ def _design(name, system_name, target_text, slip_text):
     custom = [k for k, t in (("target", target_text), ("slip", slip_text)) if t is not None]
     steps = tuple(base.steps) + (f"inverse B again with the scene's custom {' and '.join(custom)}",)
     # the case's own slip keeps its inverse-C regularisation (and the miss the case accepts)
-    keep = (lambda items: tuple(i for i in items if i.startswith("inverse C"))) if slip_text is None else \
-        (lambda items: ())
-    f = des.forward
     return _cases.CaseResult(name=name, title=f"{base.title} (custom {' and '.join(custom)})", system=system_name,
-                             steps=steps, x=f.x, xi=f.xi, b_over_H=f.b_over_H, gap=f.gap, gap_target=des.gap_target,
-                             gamma=f.gamma, kappa=f.kappa, beta=des.beta, phi0=f.phi0, p0_bar=f.p0_bar,
-                             regularisation=keep(base.regularisation) + tuple(des.regularisation), forward=f,
-                             xi_at=des.xi_at, b_over_H_at=des.b_over_H_at,
-                             accepted=keep(base.accepted) + tuple(des.accepted))
+                             steps=steps, forward=des.forward, groups=d, design=des,
+                             slip_design=base.slip_design if slip_text is None else None)
 
 
 def _design_key(case, msg: str) -> str:

@@ -114,3 +114,26 @@ def test_fig6_slip_cap_is_an_explicit_choice():
     g, bb = r.gap, r.b_over_H
     miss = np.max(np.abs(6 / (g * (g + 4 * bb)) / cases.SHEAR_TARGET - 1))
     assert f"({miss:.3g} relative)" in r.accepted[0]
+
+
+def test_case_result_holds_its_designs():
+    from ehd_reduced.inverse import DesignResult, SlipDesign
+    keys = {"case", "title", "system", "steps", "gamma", "kappa", "beta", "phi0", "p0_bar", "regularisation",
+            "accepted", "pressure_drop", "x", "xi", "gap", "b_over_H", "shear_bottom", "p", "gap_target"}
+    b = cases.run("fig3b")  # inverse B: the case's solution is the design's verifying solve
+    assert isinstance(b.design, DesignResult) and b.design.forward is b.forward and b.slip_design is None
+    assert (b.beta, b.gap_target, b.regularisation) == (b.design.beta, b.design.gap_target, b.design.regularisation)
+    assert b.beta != b.groups.beta  # rescaled by the design
+    assert set(b.to_dict()) == keys  # the JSON summary's keys did not change
+    f = cases.run("fig2a")  # forward only: no design, the system's beta
+    assert f.design is None and f.gap_target is None and f.beta == f.groups.beta and f.to_dict()["gap_target"] is None
+    a = cases.run("fig4a")  # a designed layer with slip added afterwards: its own forward solve
+    assert a.forward is not a.design.forward and a.gap_target is a.design.gap_target
+    assert a.b_over_H.max() > 0 and a.design.b_over_H.max() == 0
+    np.testing.assert_array_equal(a.xi_at(a.x), a.design.xi_at(a.x))
+    c = cases.run("fig6a")  # inverse C, then inverse B: both designs, C's steps first and named
+    assert isinstance(c.slip_design, SlipDesign)
+    assert c.regularisation == tuple(f"inverse C {s}" for s in c.slip_design.regularisation) + \
+        c.design.regularisation
+    with pytest.raises(AttributeError):
+        c.beta = 1.0  # read-only
