@@ -54,7 +54,7 @@ scene, so a scene holds only what its case needs)::
     png = true                 # [true] figures
 
 Formulas (``target``, ``slip``) are parsed by the whitelisted syntax-tree
-walker of :class:`ehd_reduced.cli.Formula` (numbers, ``x``, ``+ - * / **``,
+walker of :class:`ehd_reduced.formula.Formula` (numbers, ``x``, ``+ - * / **``,
 ``pi``, ``e``, sin cos tan sinh cosh tanh exp log sqrt arctanh arctan abs);
 nothing is ever ``eval``'d.
 
@@ -76,7 +76,7 @@ import numpy as np
 from ehd_reduced import cases as _cases
 from ehd_reduced import inverse_b as _inverse_b
 from ehd_reduced import system as _system
-from ehd_reduced.cli import Formula
+from ehd_reduced.formula import Formula
 
 __all__ = ["Scene", "CaseSpec", "GeometrySpec", "BoundarySpec", "MeshSpec", "Counts", "SolverSpec",
            "OutputSpec", "FluidSpec", "load", "loads", "from_dict", "LEVELS", "SYSTEMS"]

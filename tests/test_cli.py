@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from ehd_reduced import cases, cli
+from ehd_reduced.formula import FUNCTIONS, Formula
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -159,7 +160,7 @@ def test_bench_exit_code_is_passed_on(monkeypatch):
 ])
 def test_formula_evaluates_the_whitelisted_syntax(text, expected):
     x = np.linspace(-5, 5, 11)
-    np.testing.assert_allclose(cli.Formula(text)(x), expected(x), rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(Formula(text)(x), expected(x), rtol=1e-14, atol=1e-14)
 
 
 @pytest.mark.parametrize("text", [
@@ -169,18 +170,18 @@ def test_formula_evaluates_the_whitelisted_syntax(text, expected):
 ])
 def test_formula_rejects_everything_else(text):
     with pytest.raises(ValueError):
-        cli.Formula(text)
+        Formula(text)
 
 
 def test_formula_deep_nesting_within_the_length_limit_is_fine():
-    assert cli.Formula("(" * 100 + "x" + ")" * 100)(np.array([2.0]))[0] == 2.0
+    assert Formula("(" * 100 + "x" + ")" * 100)(np.array([2.0]))[0] == 2.0
     with pytest.raises(ValueError, match="cannot parse"):  # Python's parser caps nesting at 200
-        cli.Formula("(" * 240 + "x" + ")" * 240)
-    assert cli.Formula("-" * 490 + "x")(np.array([2.0]))[0] == 2.0
+        Formula("(" * 240 + "x" + ")" * 240)
+    assert Formula("-" * 490 + "x")(np.array([2.0]))[0] == 2.0
 
 
 def test_formula_huge_power_overflows_instead_of_hanging():
-    assert np.all(np.isinf(cli.Formula("10**10**10")(np.zeros(3))))
+    assert np.all(np.isinf(Formula("10**10**10")(np.zeros(3))))
 
 
 # ------------------------------------------------------------ outputs that cannot be written
@@ -263,3 +264,11 @@ def test_solve_json_has_no_constant_flags_and_a_real_error_estimate(capsys):
         d = json.loads(capsys.readouterr().out)
         assert "success" not in d and "status" not in d
         assert isinstance(d["error_estimate"], float) and d["error_estimate"] > 0  # was null (NaN) for fd, ivp
+
+
+def test_formula_module_is_the_one_the_cli_and_the_scenes_use():
+    import geo.scene
+    assert geo.scene.Formula is Formula and cli.Formula is Formula
+    assert FUNCTIONS == ("sin", "cos", "tan", "sinh", "cosh", "tanh", "exp", "log", "sqrt", "arctanh", "arctan",
+                         "abs")
+    assert "arctanh arctan abs" in cli.build_parser()._subparsers._group_actions[0].choices["solve"].description
