@@ -48,7 +48,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from ehd_reduced._io import save_figure, write_text
+from ehd_reduced._io import save_figure, write_json, write_text
 
 ROOT = Path(__file__).resolve().parents[1]
 APPENDIX = tuple(f"{c}-{t}-{w}" for c in ("fig3b", "fig6a") for t in ("table1", "table2") for w in ("wL", "wL10", "2d"))
@@ -213,13 +213,6 @@ def _notes(info):
     return "; ".join(out)
 
 
-def _atomic(path: Path, text: str | None = None, fig=None):
-    if fig is not None:
-        save_figure(fig, path)
-    else:
-        write_text(path, text)
-
-
 def _fmt(v, f="{:.2e}"):
     return "–" if v is None else f.format(v)
 
@@ -282,7 +275,7 @@ def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
         lines.append(f"| {scene} | {level} | {name} | {'yes' if info.get('converged') else 'no'} | {_fmt(gd.get('max'))} | "
                      f"{_fmt(gd.get('l2'))} | {_fmt(info.get('wall_time_s'), '{:.1f}')} | {info.get('error') or ''} |")
     lines += ["", "![midplane gap](gap_midplane.png)", "", "![work-precision](work_precision.png)", ""]
-    _atomic(out / "report.md", "\n".join(lines))
+    write_text(out / "report.md", "\n".join(lines))
     return "\n".join(lines)
 
 
@@ -320,7 +313,7 @@ def plots(results, out: Path):
         ins.set_title("span-wise at x = 0 (z/L)", fontsize=7)
         ins.tick_params(labelsize=6)
     fig.tight_layout()
-    _atomic(out / "gap_midplane.png", fig=fig)
+    save_figure(fig, out / "gap_midplane.png")
     fig = Figure(figsize=(6.4, 4.6))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
@@ -342,7 +335,7 @@ def plots(results, out: Path):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
-    _atomic(out / "work_precision.png", fig=fig)
+    save_figure(fig, out / "work_precision.png")
 
 
 def _positive_int(text):
@@ -461,9 +454,9 @@ def _validate(args, scenes, out: Path, target: Path):
     total = time.perf_counter() - t0
     plots(results, out)
     text = report(results, stability, sensitivity, args.levels, args.ranks, total, out)
-    _atomic(out / "summary.json", json.dumps(dict(results=results, stability=stability,
-                                                  sensitivity=[(s, lv, n, i) for s, lv, n, i in sensitivity],
-                                                  total_s=total), indent=1, default=float))
+    write_json(out / "summary.json", dict(results=results, stability=stability,
+                                          sensitivity=[(s, lv, n, i) for s, lv, n, i in sensitivity],
+                                          total_s=total), indent=1, default=float)
     print(text)
     print(f"validate: {total / 60:.1f} min")
     return [f"{r['scene']}-{lv}" for r in results for lv, v in r["levels"].items() if not v["converged"]]

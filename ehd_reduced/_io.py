@@ -2,7 +2,10 @@
 
 Files: :func:`atomic_path` writes under a temporary name in the target's own
 directory and renames into place, so an interrupted run never leaves a file
-that looks complete.
+that looks complete; :func:`write_text`, :func:`write_json` and
+:func:`save_figure` write text, JSON (ending in a newline, :func:`json_text`)
+and PNG figures through it. :func:`jsonable` turns numpy values and NaN into
+what JSON holds; :func:`git_commit` is the checkout's commit for the records.
 
 Directories: :class:`OutputDir` builds a whole output directory beside its
 target and swaps it in only when it is complete, so the target is always
@@ -31,11 +34,15 @@ import fcntl
 import hashlib
 import json
 import os
+import math
 import shutil
+import subprocess
 import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
+
+import numpy as np
 
 #: Name of the file that marks a directory as an output of this project.
 MARKER = ".ehd-output"
@@ -66,6 +73,45 @@ def write_text(path, text: str) -> Path:
     with atomic_path(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")
     return Path(path)
+
+
+def json_text(obj, **dumps_kw) -> str:
+    """``json.dumps(obj, **dumps_kw)`` with the newline that ends every JSON file of this project."""
+    return json.dumps(obj, **dumps_kw) + "\n"
+
+
+def write_json(path, obj, **dumps_kw) -> Path:
+    """``obj`` as JSON (:func:`json_text`), written atomically."""
+    return write_text(path, json_text(obj, **dumps_kw))
+
+
+def jsonable(obj):
+    """NaN and inf to None, numpy scalars and arrays to Python, dict keys to str, recursively."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def git_commit() -> str | None:
+    """The commit this code is checked out at (``git rev-parse HEAD`` in its own directory), or
+    None outside a git checkout (an installed package) or without git."""
+    try:
+        out = subprocess.run(["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, ValueError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
 
 
 def save_figure(fig, path, dpi: int = 120) -> Path:
@@ -210,7 +256,7 @@ class OutputDir:
             self.tmp.chmod(0o755)
             stamp = dict(tool=self.tool, target=str(self.target), pid=os.getpid(),
                          started=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-            (self.tmp / MARKER).write_text(json.dumps(stamp) + "\n", encoding="utf-8")
+            (self.tmp / MARKER).write_text(json_text(stamp), encoding="utf-8")
         except OSError as exc:
             self._unlock()
             raise OutputError(f"{self.what} {self.target}: cannot make a directory beside it: {_why(exc)}") from None

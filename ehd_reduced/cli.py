@@ -34,7 +34,6 @@ import argparse
 import errno
 import importlib
 import importlib.util
-import json
 import math
 import os
 import sys
@@ -44,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from . import cases, memory
-from ._io import write_text
+from ._io import json_text, jsonable, write_text
 from .errors import ConvergenceError
 from .formula import FUNCTIONS, Formula
 from .forward import METHODS
@@ -97,24 +96,6 @@ def _positive_float(text):
 
 
 # ------------------------------------------------------------ output
-def _jsonable(obj):
-    """NaN and inf to None, numpy scalars and arrays to Python, recursively."""
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
 def write_atomic(path, text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file in the same directory and os.replace."""
     try:
@@ -190,11 +171,11 @@ def check_output_path(path, what: str, kind: str = "file") -> Path:
 
 
 def _emit(args, payload: dict, summary: str) -> None:
-    text = json.dumps(_jsonable(payload), allow_nan=False)
+    text = json_text(jsonable(payload), allow_nan=False)
     if args.output is not None:
-        write_atomic(args.output, text + "\n")
+        write_atomic(args.output, text)
     if args.json:
-        print(text)
+        print(text, end="")
     else:
         print(summary)
         if args.output is not None:

@@ -145,3 +145,27 @@ def test_files_are_written_atomically(tmp_path):
             raise RuntimeError
     assert (tmp_path / "r.json").read_text() == "{}"
     assert _listing(tmp_path) == ["r.json"]
+
+
+def test_json_helpers(tmp_path):
+    import json
+
+    import numpy as np
+    obj = {"a": np.float64(1.5), 2: [np.int64(3), np.nan, np.inf, np.bool_(True)], "arr": np.arange(2.0)}
+    clean = _io.jsonable(obj)
+    assert clean == {"a": 1.5, "2": [3, None, None, True], "arr": [0.0, 1.0]}
+    assert type(clean["2"][0]) is int and type(clean["2"][3]) is bool
+    p = _io.write_json(tmp_path / "x.json", clean, indent=1)
+    text = p.read_text()
+    assert text.endswith("}\n") and not text.endswith("\n\n") and json.loads(text) == clean
+    assert text == json.dumps(clean, indent=1) + "\n"
+    assert oct(p.stat().st_mode & 0o777) == "0o644" and _listing(tmp_path) == ["x.json"]
+    with pytest.raises(ValueError):  # NaN refused where the caller asks for strict JSON
+        _io.json_text({"v": float("nan")}, allow_nan=False)
+
+
+def test_git_commit_is_the_checkouts_head():
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    if not head or not Path(_io.__file__).resolve().is_relative_to(ROOT):
+        pytest.skip("not run from a git checkout")
+    assert _io.git_commit() == head
