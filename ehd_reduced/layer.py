@@ -1,0 +1,484 @@
+"""The soft layer beyond Winkler: plane-strain elasticity of the whole layer.
+
+The paper's layer is a Winkler foundation: the interface moves by
+u = Delta p / (lambda + 2 G), point by point. That is the first term of a
+long-wave expansion in the slenderness Delta / x_c, and its next term grows
+like 1 / (1 - 2 nu): for near-incompressible layers (PDMS, hydrogels) and
+thick ones it fails, and the layer's end conditions, which Winkler cannot
+see, move the gap near the ends.
+
+This module holds
+
+* :func:`compliance`: the exact plane-strain response of a layer of uniform
+  thickness d, bonded to a rigid platform and loaded on its free surface by
+  p = cos(k x) (no shear): u = C(k d, nu) d cos(k x) / (lambda + 2 G), with
+  C -> 1 (Winkler) as k d -> 0;
+* :func:`long_wave`: its expansion for a layer of varying thickness,
+  u (lambda + 2 G) = Delta p + lambda Delta^3 p'' / 6 + lambda m' / (lambda + 2 G)... (see
+  the function), which for uniform thickness is C = 1 + c2(nu) (k d)^2 + O((k d)^4),
+  c2 = nu (4 nu - 1) / (3 (1 - nu) (1 - 2 nu)), and tends to the incompressible
+  thin-layer law u = -(Delta^3 p')' / (3 G) as nu -> 1/2;
+* :class:`Layer`: the layer itself, discretised: 2D plane-strain elasticity
+  on the layer's own domain (x from -1/kappa to 1/kappa, 0 <= y <= Delta(x)),
+  Lagrange elements of degree 2 in x (graded toward the ends, where the end
+  conditions make boundary layers of width ~ Delta) times one element of
+  degree ``degree`` across the thickness, bonded at the platform y = Delta,
+  loaded by the film pressure at y = 0, with rollers, free or clamped ends.
+  It converges to the exact layer (checked against :func:`compliance`), holds
+  every order of the expansion, and takes the end conditions as what they are:
+  boundary conditions of the layer.
+
+Units: x and y in units of x_c = kappa L (so the layer is Delta = (beta / kappa)
+xi(x) thick), stresses in units of lambda + 2 G, so that only nu and the
+layer's shape enter. The gap is g = 1 + (phi0 / gamma) w with
+w = (kappa / beta) u(x, 0): w = xi p for the Winkler layer.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.polynomial import legendre
+
+ENDS = ("rollers", "free", "clamped")
+
+
+# ------------------------------------------------------------------ exact kernel and expansion
+def moduli(nu: float) -> tuple[float, float]:
+    """(lambda, G) in units of lambda + 2 G."""
+    return nu / (1.0 - nu), (1.0 - 2.0 * nu) / (2.0 * (1.0 - nu))
+
+
+def compliance(kd, nu: float):
+    """Exact C(k d, nu): the surface displacement of a bonded plane-strain layer of
+    thickness d under the pressure cos(k x), in units of the Winkler value
+    d / (lambda + 2 G).
+
+    Derived from the general solution (A + B y) e^{k y} + (C + D y) e^{-k y} of
+    Navier's equations with the surface free of shear and the platform bonded:
+    C = (1 - nu) / (G' t) (k0 sinh 2t - 2t) / (k0 cosh 2t + 2 t^2 + (1 + k0^2)/2),
+    t = k d, k0 = 3 - 4 nu, G' = G / (lambda + 2 G) = (1 - 2 nu) / (2 (1 - nu)).
+    Below t = 1e-4 the series 1 + c2 t^2 is used (the closed form loses digits there).
+    """
+    t = np.asarray(kd, dtype=float)
+    if not 0.0 <= nu < 0.5:
+        raise ValueError(f"nu must lie in [0, 0.5); got {nu!r}")
+    _, g = moduli(nu)
+    k0 = 3.0 - 4.0 * nu
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        big = t > 15.0  # sinh/cosh -> e^{2t}/2: the ratio -> 1
+        tt = np.where(big, 1.0, np.where(t < 1e-4, 1.0, t))
+        exact = (1.0 - nu) / (g * tt) * (k0 * np.sinh(2 * tt) - 2 * tt) / (
+            k0 * np.cosh(2 * tt) + 2 * tt ** 2 + (1 + k0 ** 2) / 2)
+        tb = np.where(big, t, 1.0)
+        e = np.exp(-2 * tb)
+        far = (1.0 - nu) / (g * tb) * (k0 - 4 * tb * e) / (k0 + (4 * tb ** 2 + 1 + k0 ** 2) * e)
+    series = 1.0 + c2(nu) * t ** 2
+    out = np.where(t < 1e-4, series, np.where(big, far, exact))
+    return out if out.ndim else float(out)
+
+
+def c2(nu: float) -> float:
+    """The long-wave coefficient: C(k d, nu) = 1 + c2 (k d)^2 + O((k d)^4)."""
+    return nu * (4.0 * nu - 1.0) / (3.0 * (1.0 - nu) * (1.0 - 2.0 * nu))
+
+
+def long_wave(x, p, delta, nu: float):
+    """Surface displacement (units: stress / (lambda + 2 G)) of a slender bonded layer of
+    thickness delta(x) under the pressure p(x), to second order in the slenderness:
+
+        u = Delta p + lambda Delta^3 p'' / 6 + lambda m',
+        m = int_0^Delta u_x dy = -(2 lambda - G) Delta^3 p' / (6 G) + Delta^2 Delta' p / 2,
+
+    (lambda, G in units of lambda + 2 G; m is the layer's horizontal volume flux),
+    from the thin-layer expansion with the surface free of shear and the platform
+    bonded: the shear stress is lambda p' y across the layer, the normal stress
+    -p - lambda p'' y^2 / 2. Uniform Delta: u = Delta p - lambda (lambda - G) Delta^3 p'' / (3 G),
+    i.e. C = 1 + c2 (k d)^2. As nu -> 1/2 (lambda -> infinity, G -> 0 in these
+    units, lambda G -> 1/4... in physical units): u (lambda + 2 G) -> -(Delta^3 p')' / (3 G).
+    The expansion holds away from the layer's ends (it cannot meet end conditions):
+    samples on a fine uniform-enough grid, derivatives by second-order differences.
+    """
+    x = np.asarray(x, float)
+    p = np.asarray(p, float)
+    d = np.asarray(delta, float)
+    lam, g = moduli(nu)
+    dp = np.gradient(p, x, edge_order=2)
+    d2p = np.gradient(dp, x, edge_order=2)
+    dd = np.gradient(d, x, edge_order=2)
+    m = -(2 * lam - g) * d ** 3 * dp / (6 * g) + d ** 2 * dd * p / 2
+    return d * p + lam * d ** 3 * d2p / 6 + lam * np.gradient(m, x, edge_order=2)
+
+
+# ------------------------------------------------------------------ the discretised layer
+def _gll(q: int) -> np.ndarray:
+    """Gauss-Lobatto-Legendre points on [0, 1] (q + 1 of them)."""
+    if q == 1:
+        return np.array([0.0, 1.0])
+    c = np.zeros(q + 1)
+    c[-1] = 1.0
+    inner = legendre.legroots(legendre.legder(c))
+    return (np.concatenate([[-1.0], np.sort(inner), [1.0]]) + 1.0) / 2.0
+
+
+def _lagrange(nodes, t):
+    """Values and derivatives of the Lagrange basis on ``nodes`` at points t: (n_t, n)."""
+    n = len(nodes)
+    t = np.asarray(t, float)[:, None]
+    val = np.ones((t.shape[0], n))
+    der = np.zeros((t.shape[0], n))
+    for a in range(n):
+        others = [b for b in range(n) if b != a]
+        den = np.prod([nodes[a] - nodes[b] for b in others])
+        num = np.ones(t.shape[0])
+        for b in others:
+            num = num * (t[:, 0] - nodes[b])
+        val[:, a] = num / den
+        s = np.zeros(t.shape[0])
+        for c in others:
+            prod = np.ones(t.shape[0])
+            for b in others:
+                if b != c:
+                    prod = prod * (t[:, 0] - nodes[b])
+            s += prod
+        der[:, a] = s / den
+    return val, der
+
+
+def _gauss01(n):
+    z, w = legendre.leggauss(n)
+    return (z + 1) / 2, w / 2
+
+
+def element_edges(kappa: float, delta_left: float, delta_right: float, *, h_max=0.05, end_fraction=0.25,
+                  growth=1.2) -> np.ndarray:
+    """Element edges on [-1/kappa, 1/kappa]: size end_fraction x Delta at each end, growing by
+    ``growth`` per element up to h_max (the end boundary layers are ~Delta wide)."""
+    half = 1.0 / kappa
+
+    def ramp(h0):
+        sizes = [min(h0, h_max)]
+        while sum(sizes) < half and sizes[-1] < h_max:
+            sizes.append(min(h_max, sizes[-1] * growth))
+        return np.array(sizes)
+
+    a = ramp(max(end_fraction * delta_left, 1e-6))
+    b = ramp(max(end_fraction * delta_right, 1e-6))
+    length = 2 * half
+    rest = length - a.sum() - b.sum()
+    if rest <= 0:  # the ramps alone fill the domain: scale them to fit
+        sizes = np.concatenate([a, b[::-1]]) * (length / (a.sum() + b.sum()))
+    else:
+        n_mid = max(1, int(math.ceil(rest / h_max)))
+        sizes = np.concatenate([a, np.full(n_mid, rest / n_mid), b[::-1]])
+    edges = -half + np.concatenate([[0.0], np.cumsum(sizes)])
+    edges[-1] = half
+    return edges
+
+
+@dataclass(frozen=True)
+class LayerMesh:
+    edges: np.ndarray  # element edges in x
+    nodes: np.ndarray  # P2 nodes in x (2 n_el + 1)
+    degree: int  # across the thickness
+
+
+class Layer:
+    """The discretised layer (see the module docstring): ``K U = B p`` with U the
+    displacements at the free nodes, p the film pressure at the x nodes; ``surface(U)``
+    the displacement of the surface y = 0 at the x nodes.
+
+    Parameters
+    ----------
+    delta : callable x -> thickness (units of x_c), > 0 on [-1/kappa, 1/kappa]
+    kappa, nu : as in the reduced model; nu in [0, 0.5)
+    ends : "rollers" (u_x = 0, u_y free: the scenes' default), "free" or "clamped"
+    degree : polynomial degree across the thickness (one element)
+    h_max, end_fraction, growth : the x mesh (:func:`element_edges`)
+    """
+
+    def __init__(self, delta, *, kappa, nu, ends="rollers", degree=6, h_max=0.05, end_fraction=0.25,
+                 growth=1.2, edges=None):
+        if ends not in ENDS:
+            raise ValueError(f"ends must be one of {', '.join(map(repr, ENDS))}; got {ends!r}")
+        if not (isinstance(nu, (int, float)) and 0.0 <= nu < 0.5):
+            raise ValueError(f"nu must lie in [0, 0.5) for the extended layer (its displacement form); got {nu!r}")
+        if not (isinstance(degree, int) and 2 <= degree <= 16):
+            raise ValueError(f"degree must be an integer in [2, 16]; got {degree!r}")
+        half = 1.0 / kappa
+        if edges is None:
+            dl, dr = float(delta(np.array([-half]))[0]), float(delta(np.array([half]))[0])
+            edges = element_edges(kappa, dl, dr, h_max=h_max, end_fraction=end_fraction, growth=growth)
+        edges = np.asarray(edges, float)
+        ne = len(edges) - 1
+        nodes = np.empty(2 * ne + 1)
+        nodes[0::2] = edges
+        nodes[1::2] = 0.5 * (edges[:-1] + edges[1:])
+        self.mesh = LayerMesh(edges, nodes, degree)
+        self.kappa, self.nu, self.ends = float(kappa), float(nu), ends
+        self.delta_nodes = np.asarray(delta(nodes), float)
+        if not np.all(np.isfinite(self.delta_nodes)) or self.delta_nodes.min() <= 0:
+            i = int(np.argmin(np.where(np.isfinite(self.delta_nodes), self.delta_nodes, -np.inf)))
+            raise ValueError(f"the layer thickness must be finite and > 0; got {self.delta_nodes[i]!r} "
+                             f"at x = {nodes[i]:.6g}")
+        self._assemble()
+
+    # ---------------------------------------------------------- assembly
+    def _assemble(self):
+        m = self.mesh
+        q = m.degree
+        ne = len(m.edges) - 1
+        nxn = len(m.nodes)
+        lam, g = moduli(self.nu)
+        yn = _gll(q)  # 0 = surface, 1 = platform
+        # quadrature: 4 points in x per element, q + 2 across
+        tx, wx = _gauss01(4)
+        ty, wy = _gauss01(q + 2)
+        Nx, dNx = _lagrange(np.array([0.0, 0.5, 1.0]), tx)  # (4, 3) on the reference [0, 1]
+        Ny, dNy = _lagrange(yn, ty)  # (nq_y, q + 1)
+        h = np.diff(m.edges)  # (ne,)
+        dl = self.delta_nodes[np.stack([2 * np.arange(ne), 2 * np.arange(ne) + 1, 2 * np.arange(ne) + 2], 1)]
+        D = dl @ Nx.T  # (ne, 4): thickness at the x quadrature points
+        dD = (dl @ dNx.T) / h[:, None]  # d Delta / dx
+        # derivatives of the shape function N_a(x) L_b(yhat) at (x_i, yhat_j), physical:
+        # d/dx = d/dx|_yhat - (Delta' yhat / Delta) d/dyhat, d/dy = (1 / Delta) d/dyhat
+        ax = dNx[None, :, None, :, None] / h[:, None, None, None, None] * Ny[None, None, :, None, :]
+        ay = Nx[None, :, None, :, None] * dNy[None, None, :, None, :]
+        ay = np.broadcast_to(ay, (ne,) + ay.shape[1:])
+        fac = (dD / D)[:, :, None, None, None] * ty[None, None, :, None, None]
+        gx = ax - fac * ay  # (ne, 4, nqy, 3, q + 1)
+        gy = ay / D[:, :, None, None, None]
+        w = (wx[None, :, None] * wy[None, None, :]) * (h[:, None, None] * D[:, :, None])  # (ne, 4, nqy)
+        gx = gx.reshape(ne, 4, len(ty), -1)
+        gy = gy.reshape(ne, 4, len(ty), -1)
+        nl = gx.shape[-1]
+        self._node_of = None
+        # strain of the local dofs: u dofs first (nl), then v dofs (nl)
+        # eps_xx = u_x, eps_yy = v_y, gamma_xy = u_y + v_x
+        ke = np.zeros((ne, 2 * nl, 2 * nl))
+        c11 = lam + 2 * g
+        nq = gx.shape[1] * gx.shape[2]
+        gx = gx.reshape(ne, nq, nl)
+        gy = gy.reshape(ne, nq, nl)
+        wgx = gx * w.reshape(ne, nq, 1)
+        wgy = gy * w.reshape(ne, nq, 1)
+        xx = np.matmul(np.transpose(wgx, (0, 2, 1)), gx)
+        yy = np.matmul(np.transpose(wgy, (0, 2, 1)), gy)
+        xy = np.matmul(np.transpose(wgx, (0, 2, 1)), gy)
+        ke[:, :nl, :nl] = c11 * xx + g * yy
+        ke[:, nl:, nl:] = c11 * yy + g * xx
+        uv = lam * xy + g * np.transpose(xy, (0, 2, 1))
+        ke[:, :nl, nl:] = uv
+        ke[:, nl:, :nl] = np.transpose(uv, (0, 2, 1))
+        # global numbering: node (ix, jy, comp) -> (ix * (q + 1) + jy) * 2 + comp
+        ix = 2 * np.arange(ne)[:, None] + np.arange(3)[None, :]  # (ne, 3)
+        loc = (ix[:, :, None] * (q + 1) + np.arange(q + 1)[None, None, :]).reshape(ne, -1)  # (ne, nl)
+        dofs = np.concatenate([2 * loc, 2 * loc + 1], axis=1)  # (ne, 2 nl)
+        n_all = 2 * nxn * (q + 1)
+        rows = np.repeat(dofs, 2 * nl, axis=1).ravel()
+        cols = np.tile(dofs, (1, 2 * nl)).ravel()
+        K = sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(n_all, n_all))
+        # which dofs are fixed: the platform (yhat = 1), and the end conditions
+        fixed = np.zeros(n_all, bool)
+        plat = np.arange(nxn) * (q + 1) + q
+        fixed[2 * plat] = fixed[2 * plat + 1] = True
+        for end in (0, nxn - 1):
+            col = end * (q + 1) + np.arange(q + 1)
+            if self.ends in ("rollers", "clamped"):
+                fixed[2 * col] = True
+            if self.ends == "clamped":
+                fixed[2 * col + 1] = True
+        free = np.flatnonzero(~fixed)
+        self.K = K[free][:, free].tocsc()
+        self.free = free
+        self.n_all = n_all
+        # load: the pressure p (P2 in x, nodal) on the surface yhat = 0, pushing into the layer (+y)
+        Mx = np.einsum("i,e,ia,ib->eab", wx, h, Nx, Nx)  # (ne, 3, 3) 1D mass
+        surf = 2 * (np.arange(nxn) * (q + 1)) + 1  # v dof of the surface node above each x node
+        pos = -np.ones(n_all, int)
+        pos[free] = np.arange(len(free))
+        r = np.repeat(ix, 3, axis=1).ravel()
+        c = np.tile(ix, (1, 3)).ravel()
+        Bx = sp.csr_matrix((Mx.ravel(), (r, c)), shape=(nxn, nxn))
+        rows_free = pos[surf]
+        keep = rows_free >= 0
+        P = sp.csr_matrix((np.ones(keep.sum()), (rows_free[keep], np.flatnonzero(keep))), shape=(len(free), nxn))
+        self.B = (P @ Bx).tocsc()  # free dofs <- nodal p
+        self.S = P.T.tocsr()  # nodal surface displacement <- free dofs
+        self.surface_dofs = rows_free
+
+    # ---------------------------------------------------------- use
+    def solve(self, p_nodes):
+        """Surface displacement at the x nodes under the nodal pressure p (one linear solve)."""
+        from scipy.sparse.linalg import splu
+        if not hasattr(self, "_lu"):
+            self._lu = splu(self.K)
+        return self.S @ self._lu.solve(self.B @ np.asarray(p_nodes, float))
+
+    def interpolate(self, values, x):
+        """P2 interpolation of nodal values (on self.mesh.nodes) at points x."""
+        e = self.mesh.edges
+        x = np.asarray(x, float)
+        k = np.clip(np.searchsorted(e, x, side="right") - 1, 0, len(e) - 2)
+        t = (x - e[k]) / (e[k + 1] - e[k])
+        n0, n1, n2 = 2 * (1 - t) * (0.5 - t), 4 * t * (1 - t), 2 * t * (t - 0.5)
+        v = np.asarray(values)
+        return n0 * v[2 * k] + n1 * v[2 * k + 1] + n2 * v[2 * k + 2]
+
+
+# ------------------------------------------------------------------ the film on the layer
+def _film_f(g, bb):
+    """-dp/dx of the film (lubrication with Navier slip bb = b/H) and its derivative in g."""
+    f = 12.0 * (g + bb) / (g ** 3 * (g + 4.0 * bb))
+    fg = f * (1.0 / (g + bb) - 3.0 / g - 1.0 / (g + 4.0 * bb))
+    return f, fg
+
+
+@dataclass(frozen=True)
+class CoupledSolution:
+    """The film + layer solution at the layer's x nodes (see :func:`coupled`)."""
+
+    nodes: np.ndarray
+    p: np.ndarray
+    w: np.ndarray  # (kappa / beta) x surface displacement: Winkler's xi p
+    gap: np.ndarray
+    newton_iterations: int
+    residual: float
+    layer: "Layer"
+
+
+def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e-11, max_iter=50):
+    """Solve the film on the layer: p' = -12 (g + bb) / (g^3 (g + 4 bb)), p(1/kappa) = p0_bar,
+    g = 1 + a_w u(x, 0) with u the layer's surface displacement under p (``layer``).
+
+    One system for the nodal pressures and the layer's displacements, solved by Newton's
+    method with backtracking; its unknowns are ordered node by node along x, so that the
+    Jacobian is banded (LAPACK's banded LU). The film equation is integrated exactly
+    between neighbouring nodes (4-point Gauss on each half element, on the P2 surface
+    displacement), so that p is the film's pressure for the discrete gap;
+    ``a_w`` = (phi0 / gamma) (kappa / beta). ``tol``: on max |residual| of the film rows
+    relative to max(1, max |p|).
+    """
+    from scipy.linalg import solve_banded
+
+    from .errors import ChannelClosedError, ConvergenceError
+
+    nodes = layer.mesh.nodes
+    e = layer.mesh.edges
+    ne = len(e) - 1
+    nxn = len(nodes)
+    q = layer.mesh.degree
+    nf = len(layer.free)
+    # ordering: node by node, the pressure first, then the node's free layer dofs
+    node_of = layer.free // (2 * (q + 1))
+    key = np.concatenate([np.arange(nxn) * (nf + 1.0) - 0.5, node_of * (nf + 1.0) + np.arange(nf) / (nf + 1.0)])
+    order = np.argsort(key, kind="stable")  # position -> unknown
+    pos = np.empty_like(order)
+    pos[order] = np.arange(order.size)  # unknown -> position
+    ip, iu = pos[:nxn], pos[nxn:]
+    surf = layer.surface_dofs  # free index of the surface v dof above each node (-1: fixed)
+    # quadrature on the 2 ne sub-intervals [x_i, x_{i+1}]
+    tq, wq = _gauss01(4)
+    t = np.concatenate([0.5 * tq, 0.5 + 0.5 * tq])
+    N = np.stack([2 * (1 - t) * (0.5 - t), 4 * t * (1 - t), 2 * t * (t - 0.5)], 1)  # (8, 3)
+    h = np.diff(e)
+    xq = e[:-1, None] + h[:, None] * t[None, :]
+    bq = np.broadcast_to(np.asarray(bb(xq.ravel()), float).reshape(ne, 8) if callable(bb) else float(bb), (ne, 8))
+    wts = 0.5 * h[:, None] * np.concatenate([wq, wq])[None, :]
+    el = 2 * np.arange(ne)[:, None] + np.arange(3)[None, :]
+
+    def surface(U):
+        w = np.zeros(nxn)
+        ok = surf >= 0
+        w[ok] = U[surf[ok]]
+        return w
+
+    def film(w_nodes):
+        g = 1.0 + a_w * (w_nodes[el] @ N.T)
+        if not np.all(g > 0):
+            k = np.unravel_index(np.argmin(g), g.shape)
+            raise ChannelClosedError(float(xq[k]), "extended layer model")
+        f, fg = _film_f(g, bq)
+        fw = f * wts
+        I = np.stack([fw[:, :4].sum(1), fw[:, 4:].sum(1)], 1).ravel()
+        dI = np.stack([(fg[:, :4, None] * wts[:, :4, None] * N[None, :4, :]).sum(1),
+                       (fg[:, 4:, None] * wts[:, 4:, None] * N[None, 4:, :]).sum(1)], 1) * a_w
+        return I, dI
+
+    def residual(p, U):
+        I, dI = film(surface(U))
+        R = np.empty(nxn + nf)
+        R[:nxn - 1] = p[1:] - p[:-1] + I
+        R[nxn - 1] = p[-1] - p0_bar
+        R[nxn:] = layer.K @ U - layer.B @ p
+        return R, dI
+
+    # the constant part of the Jacobian, in positions
+    ii = np.arange(nxn - 1)
+    Kc = layer.K.tocoo()
+    Bc = layer.B.tocoo()
+    rows0 = np.concatenate([ip[ii], ip[ii], [ip[-1]], iu[Kc.row], iu[Bc.row]])
+    cols0 = np.concatenate([ip[ii], ip[ii + 1], [ip[-1]], iu[Kc.col], ip[Bc.col]])
+    vals0 = np.concatenate([-np.ones(nxn - 1), np.ones(nxn - 1), [1.0], Kc.data, -Bc.data])
+    sub = np.arange(2 * ne).reshape(ne, 2)
+    fr = np.repeat(sub[:, :, None], 3, axis=2)  # film row (interval) of each dI entry
+    fc = np.broadcast_to(el[:, None, :], (ne, 2, 3))  # node of each dI entry
+    has = surf[fc] >= 0
+    rows1 = ip[fr[has]]
+    cols1 = iu[surf[fc[has]]]
+    lo = int(max(0, np.max(np.concatenate([rows0 - cols0, rows1 - cols1]))))
+    up = int(max(0, np.max(np.concatenate([cols0 - rows0, cols1 - rows1]))))
+    n = nxn + nf
+    ab0 = np.zeros((lo + up + 1, n))
+    np.add.at(ab0, (up + rows0 - cols0, cols0), vals0)
+
+    p = np.full(nxn, float(p0_bar)) if p_guess is None else np.asarray(p_guess, float).copy()
+    # the layer under the guessed pressure: the same banded system with the film rows as p = guess
+    ab = np.zeros_like(ab0)
+    lay_rows = np.concatenate([iu[Kc.row], iu[Bc.row]])
+    lay_cols = np.concatenate([iu[Kc.col], ip[Bc.col]])
+    np.add.at(ab, (up + lay_rows - lay_cols, lay_cols), np.concatenate([Kc.data, -Bc.data]))
+    ab[up, ip] = 1.0
+    rhs = np.zeros(n)
+    rhs[ip] = p
+    U = solve_banded((lo, up), ab, rhs, check_finite=False)[iu]
+    R, dI = residual(p, U)
+    res = np.inf
+    for it in range(1, max_iter + 1):
+        ab = ab0.copy()
+        np.add.at(ab, (up + rows1 - cols1, cols1), dI[has])
+        dz = solve_banded((lo, up), ab, -_to_pos(R, pos), check_finite=False)
+        dz = dz[pos]  # back to unknown order
+        dp, dU = dz[:nxn], dz[nxn:]
+        res0 = float(np.abs(R[:nxn]).max())
+        step = 1.0
+        for _ in range(40):
+            try:
+                Rt, dIt = residual(p + step * dp, U + step * dU)
+            except ChannelClosedError:
+                step *= 0.5
+                continue
+            if np.abs(Rt[:nxn]).max() < (1 - 1e-4 * step) * res0 or step < 1e-4:
+                break
+            step *= 0.5
+        else:
+            raise ConvergenceError("extended layer model: the Newton step closes the channel at every length")
+        p, U, R, dI = p + step * dp, U + step * dU, Rt, dIt
+        res = float(np.abs(R[:nxn]).max())
+        if not np.isfinite(res):
+            raise ConvergenceError("extended layer model: the residual is not finite")
+        if res <= tol * max(1.0, float(np.abs(p).max())) and step == 1.0:
+            break
+    else:
+        raise ConvergenceError(f"extended layer model: Newton did not converge in {max_iter} iterations "
+                               f"(film residual {res:.3g})")
+    w = surface(U)
+    return CoupledSolution(nodes, p, w, 1.0 + a_w * w, it, res, layer)
+
+
+def _to_pos(R, pos):
+    out = np.empty_like(R)
+    out[pos] = R
+    return out
