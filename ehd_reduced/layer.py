@@ -328,6 +328,58 @@ class Layer:
         return n0 * v[2 * k] + n1 * v[2 * k + 1] + n2 * v[2 * k + 2]
 
 
+# ------------------------------------------------------------------ finite width: the cross-section
+C_SIDE_WALL = 0.3151244381  # a no-slip side wall's flux deficit, a strip c h wide (ehd3d.lubrication, c(0))
+SIDES = ("free", "clamped", "rollers")
+
+
+class CrossSection:
+    """The layer's cross-section at finite half-width W: the span-wise shape of its surface
+    displacement under a uniform pressure, s(z; r) = u(z) / u_plane-strain, r = Delta / W,
+    for side faces z = +-W free, clamped (bonded) or on rollers (u_z = 0: plane strain, s = 1).
+
+    Each shape is the plane-strain layer of :class:`Layer` turned through a right angle
+    (the cross-section of a layer that is slender in x deforms in plane strain in (y, z)),
+    solved for r on a geometric grid covering ``r_range`` and interpolated in log r; the
+    span-wise points ``z`` (on [-1, 1], units of W) and their quadrature weights for the
+    average over the width are those of the thinnest section's mesh.
+    """
+
+    def __init__(self, r_range, *, nu, sides="free", degree=6, ratio=1.08):
+        if sides not in SIDES:
+            raise ValueError(f"sides must be one of {', '.join(map(repr, SIDES))}; got {sides!r}")
+        lo, hi = float(min(r_range)), float(max(r_range))
+        n = max(2, int(math.ceil(math.log(hi / lo) / math.log(ratio))) + 1) if hi > lo else 2
+        self.r = np.geomspace(lo / 1.001, hi * 1.001, n)
+        self.nu, self.sides = nu, sides
+        base = Layer(lambda z: self.r[0] + 0 * z, kappa=1.0, nu=nu, ends=sides, degree=degree, h_max=0.05)
+        z = base.mesh.nodes
+        self.z = 0.5 * (z - z[::-1])  # exactly symmetric
+        e = base.mesh.edges
+        wts = np.zeros(len(z))
+        h = np.diff(e)
+        wts[0:-1:2] += h / 6
+        wts[1::2] += 4 * h / 6
+        wts[2::2] += h / 6
+        self.weights = wts / 2.0  # the average over [-1, 1]
+        self.mid = int(np.argmin(np.abs(self.z)))
+        shapes = []
+        for r in self.r:
+            lay = base if r == self.r[0] else Layer(lambda zz, r=r: r + 0 * zz, kappa=1.0, nu=nu, ends=sides,
+                                                      degree=degree, h_max=0.05)
+            u = lay.solve(np.ones(len(lay.mesh.nodes)))
+            shapes.append(lay.interpolate(u, self.z) / r)
+        self.shapes = np.array(shapes)  # (n_r, n_z)
+
+    def shape(self, r):
+        """s(z) at the section points for each thickness ratio in r: (len(r), len(z))."""
+        lr = np.log(np.clip(np.asarray(r, float), self.r[0], self.r[-1]))
+        g = np.log(self.r)
+        k = np.clip(np.searchsorted(g, lr) - 1, 0, len(g) - 2)
+        t = ((lr - g[k]) / (g[k + 1] - g[k]))[:, None]
+        return (1 - t) * self.shapes[k] + t * self.shapes[k + 1]
+
+
 # ------------------------------------------------------------------ the film on the layer
 def _film_f(g, bb):
     """-dp/dx of the film (lubrication with Navier slip bb = b/H) and its derivative in g."""
@@ -349,7 +401,8 @@ class CoupledSolution:
     layer: "Layer"
 
 
-def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e-11, max_iter=50):
+def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e-11, max_iter=50,
+            section: CrossSection | None = None, delta=None, width_over_H=None):
     """Solve the film on the layer: p' = -12 (g + bb) / (g^3 (g + 4 bb)), p(1/kappa) = p0_bar,
     g = 1 + a_w u(x, 0) with u the layer's surface displacement under p (``layer``).
 
@@ -360,6 +413,11 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
     displacement), so that p is the film's pressure for the discrete gap;
     ``a_w`` = (phi0 / gamma) (kappa / beta). ``tol``: on max |residual| of the film rows
     relative to max(1, max |p|).
+
+    Finite width (``section``, with ``delta`` the thickness callable over the half-width and
+    ``width_over_H`` = W / H): the surface moves by w(x) s(z; Delta(x) / W) across the span,
+    and the film's flux is its conductance g^3 (g + 4 bb) / (g + bb) averaged over the
+    width, less the no-slip side walls' deficit (a strip C_SIDE_WALL g H wide at each wall).
     """
     from scipy.linalg import solve_banded
 
@@ -395,16 +453,42 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
         w[ok] = U[surf[ok]]
         return w
 
-    def film(w_nodes):
-        g = 1.0 + a_w * (w_nodes[el] @ N.T)
+    if section is not None:
+        sq = section.shape(np.asarray(delta(xq.ravel()), float))  # (ne * 8, nz)
+        om = section.weights
+        edge = C_SIDE_WALL / float(width_over_H)
+
+    def flux(wq):
+        """-dp/dx at the quadrature points and its derivative in the surface displacement w."""
+        if section is None:
+            g = 1.0 + a_w * wq
+            if not np.all(g > 0):
+                k = np.unravel_index(np.argmin(g), g.shape)
+                raise ChannelClosedError(float(xq[k]), "extended layer model")
+            f, fg = _film_f(g, bq)
+            return f, fg * a_w
+        g = 1.0 + a_w * wq.reshape(-1, 1) * sq
         if not np.all(g > 0):
             k = np.unravel_index(np.argmin(g), g.shape)
-            raise ChannelClosedError(float(xq[k]), "extended layer model")
-        f, fg = _film_f(g, bq)
+            raise ChannelClosedError(float(xq.ravel()[k[0]]), "extended layer model (across the width)")
+        b = bq.reshape(-1, 1)
+        c = g ** 3 * (g + 4 * b) / (g + b)
+        dc = c * (3 / g + 1 / (g + 4 * b) - 1 / (g + b))
+        ge, ce, dce = g[:, -1], c[:, -1], dc[:, -1]
+        cond = c @ om - edge * ge * ce
+        if not np.all(cond > 0):
+            k = int(np.argmin(cond))
+            raise ChannelClosedError(float(xq.ravel()[k]), "the side walls' deficit takes the whole flux")
+        dcond = a_w * ((dc * sq) @ om - edge * (ce + ge * dce) * sq[:, -1])
+        f = 12.0 / cond
+        return f.reshape(ne, 8), (-f / cond * dcond).reshape(ne, 8)
+
+    def film(w_nodes):
+        f, fw_ = flux(w_nodes[el] @ N.T)
         fw = f * wts
         I = np.stack([fw[:, :4].sum(1), fw[:, 4:].sum(1)], 1).ravel()
-        dI = np.stack([(fg[:, :4, None] * wts[:, :4, None] * N[None, :4, :]).sum(1),
-                       (fg[:, 4:, None] * wts[:, 4:, None] * N[None, 4:, :]).sum(1)], 1) * a_w
+        dI = np.stack([(fw_[:, :4, None] * wts[:, :4, None] * N[None, :4, :]).sum(1),
+                       (fw_[:, 4:, None] * wts[:, 4:, None] * N[None, 4:, :]).sum(1)], 1)
         return I, dI
 
     def residual(p, U):
@@ -475,7 +559,8 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
         raise ConvergenceError(f"extended layer model: Newton did not converge in {max_iter} iterations "
                                f"(film residual {res:.3g})")
     w = surface(U)
-    return CoupledSolution(nodes, p, w, 1.0 + a_w * w, it, res, layer)
+    mid = 1.0 if section is None else section.shape(np.asarray(delta(nodes), float))[:, section.mid]
+    return CoupledSolution(nodes, p, w, 1.0 + a_w * w * mid, it, res, layer)
 
 
 def _to_pos(R, pos):

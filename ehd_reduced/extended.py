@@ -1,0 +1,183 @@
+"""The forward problem with the extended layer: plane-strain elasticity of the whole layer
+(its thickness, compressibility and end conditions) and, at finite width, its cross-section.
+
+``solve(..., layer="extended", nu=..., beta=...)`` lands here (see :func:`solve_extended`);
+the mechanics are in :mod:`ehd_reduced.layer`. The film is the paper's (lubrication with
+Navier slip); the layer replaces Winkler's u = Delta p / (lambda + 2 G) by the layer's
+elastic response to the whole pressure field p(x):
+
+* 2D (``width=inf``): the layer as plane-strain elasticity on its own domain, bonded to the
+  platform, ends on rollers (the scenes' default), free or clamped;
+* finite half-width W (``width`` = W / L): in addition the surface moves by w(x) s(z) across
+  the span, s the cross-section's shape under a uniform load (sides free, clamped or on
+  rollers), and the film's flux is the conductance averaged across the width, less the
+  no-slip side walls' deficit; the gap reported is the midplane's, z = 0.
+
+What it leaves out (and what that is worth, measured against the 2D and 3D references in
+``validation/report.md``): the fluid's shear on the layer (~1e-4 of the gap), the coupling of
+the cross-section's and the length-wise responses beyond their product (the corners where
+the layer's ends meet its sides), and the film's own span-wise pressure variation.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _validate as v
+from . import layer as ly
+from ._coef import coefficient
+from .errors import ChannelClosedError, ConvergenceError
+from .forward import ForwardResult
+
+LAYER_MODELS = ("winkler", "extended")
+
+
+@dataclass(frozen=True)
+class ExtendedResult(ForwardResult):
+    """A :class:`ForwardResult` of the extended layer model; ``gap`` and ``h`` are the
+    midplane's (z = 0), ``layer_model`` its settings (nu, ends, width, sides, degree, nodes).
+    ``error_estimate`` is the largest change of p against the same solve on a mesh of half
+    the resolution (x and thickness): an upper estimate of the discretisation error."""
+
+    layer_model: dict = field(default_factory=dict)
+    gap_fn: object = field(default=None, repr=False, compare=False)
+
+    def gap_at(self, x) -> np.ndarray:
+        return self.gap_fn(np.asarray(x, dtype=float))
+
+
+@functools.lru_cache(maxsize=32)
+def _section(r_lo, r_hi, nu, sides, degree):
+    return ly.CrossSection((r_lo, r_hi), nu=nu, sides=sides, degree=degree)
+
+
+def check_layer_args(nu, ends, width, sides):
+    """Validate the extended model's settings; returns (nu, ends, width, sides)."""
+    if nu is None:
+        raise ValueError("nu (Poisson's ratio of the layer) is required for layer='extended'")
+    nu = v.in_range("nu", nu, 0.0, 0.5, hi_open=True)
+    if ends not in ly.ENDS:
+        raise ValueError(f"ends must be one of {', '.join(map(repr, ly.ENDS))}; got {ends!r}")
+    width = float(width) if width is not None else math.inf
+    if not (width > 0) or math.isnan(width):
+        raise ValueError(f"width (W / L, the channel's half-width over L) must be > 0 or inf; got {width!r}")
+    if math.isfinite(width) and sides not in ly.SIDES:
+        raise ValueError(f"sides must be one of {', '.join(map(repr, ly.SIDES))}; got {sides!r}")
+    return nu, ends, width, sides
+
+
+def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu, ends="rollers",
+                   width=math.inf, sides="free", x=None, interp="pchip", degree=6, h_max=0.05,
+                   end_fraction=0.1, estimate=True) -> ExtendedResult:
+    """The forward problem with the extended layer (module docstring).
+
+    Parameters as :func:`ehd_reduced.solve`, and
+    beta : max Delta / L (> 0): the layer's thickness enters beyond Winkler.
+    nu : Poisson's ratio, in [0, 0.5).
+    ends : the layer's ends x = +-L: "rollers" (default), "free" or "clamped".
+    width : W / L, the channel's half-width over L (> 0); inf (default) is the 2D slit.
+    sides : the layer's side faces z = +-W: "free" (default), "clamped" or "rollers";
+        ignored when width is inf.
+    degree, h_max, end_fraction : the layer's mesh (:class:`ehd_reduced.layer.Layer`).
+    estimate : also solve on a mesh of half the resolution for ``error_estimate``.
+    """
+    t0 = time.perf_counter()
+    gamma = v.positive("gamma", gamma)
+    kappa = v.kappa(kappa)
+    phi0 = v.positive("phi0", phi0)
+    beta = v.positive("beta", beta)
+    p0_bar = v.finite("p0_bar", p0_bar)
+    nu, ends, width, sides = check_layer_args(nu, ends, width, sides)
+    lo, hi = -1.0 / kappa, 1.0 / kappa
+    sampled = any(np.ndim(c) > 0 and not callable(c) for c in (xi, b_over_H))
+    if x is None and sampled:
+        raise ValueError("x is required when xi or b_over_H are given as samples")
+    xg = np.linspace(lo, hi, 1001) if x is None else v.grid("x", x, lo=lo, hi=hi)
+    xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
+    bb_c = coefficient("b_over_H", b_over_H, lo=lo, hi=hi, x=xg, interp=interp, allow_zero=True,
+                       upper=v.SLIP_MAX)
+    a = phi0 / gamma
+    g_out = 1.0 + a * float(xi_c(np.array([hi]))[0]) * p0_bar
+    if g_out <= 1e-9:
+        raise ChannelClosedError(hi, f"at the outlet 1 + a xi p0_bar = {g_out:.3g} with p0_bar = {p0_bar:g}")
+
+    def delta(z):
+        return (beta / kappa) * xi_c(z)
+
+    finite = math.isfinite(width)
+    W = width / kappa  # the half-width in units of x_c
+
+    def run(q, hm, ef):
+        lay = ly.Layer(delta, kappa=kappa, nu=nu, ends=ends, degree=q, h_max=hm, end_fraction=ef)
+        nodes = lay.mesh.nodes
+        from .forward import solve as winkler
+        guess = winkler(xi_c, bb_c, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=nodes, rtol=1e-8).p
+        kw = {}
+        if finite and sides != "rollers":
+            r = delta(nodes) / W
+            kw = dict(section=_section(float(r.min()), float(r.max()), nu, sides, q),
+                      delta=lambda z: delta(z) / W, width_over_H=width / gamma)
+        elif finite:  # rollers: plane strain across, s = 1; only the side walls' deficit remains
+            kw = dict(section=_Flat(), delta=lambda z: 0 * np.asarray(z, float), width_over_H=width / gamma)
+        return lay, ly.coupled(lay, bb_c, a_w=a * kappa / beta, p0_bar=p0_bar, p_guess=guess, **kw), kw
+
+    lay, sol, kw = run(degree, h_max, end_fraction)
+    sec = kw.get("section")
+    p_at = functools.partial(lay.interpolate, sol.p)
+    w_at = functools.partial(lay.interpolate, sol.w)
+
+    def mid(z):
+        return 1.0 if sec is None else sec.shape(kw["delta"](z))[:, sec.mid]
+
+    def gap_fn(z):
+        return 1.0 + a * (kappa / beta) * w_at(z) * mid(z)
+
+    p = p_at(xg)
+    g = gap_fn(xg)
+    BB = bb_c(xg)
+    if sec is None:
+        dpdx = -12.0 * (g + BB) / (g ** 3 * (g + 4 * BB))
+        q_mid = np.ones_like(g)
+    else:
+        s = sec.shape(kw["delta"](xg))
+        G = 1.0 + a * (kappa / beta) * w_at(xg)[:, None] * s
+        c = G ** 3 * (G + 4 * BB[:, None]) / (G + BB[:, None])
+        cond = c @ sec.weights - ly.C_SIDE_WALL / kw["width_over_H"] * G[:, -1] * c[:, -1]
+        dpdx = -12.0 / cond
+        q_mid = -dpdx * g ** 3 * (g + 4 * BB) / (g + BB) / 12.0  # local flux at the midplane
+    shear = 6.0 / (g * (g + 4.0 * BB)) * q_mid
+    est = np.finfo(float).eps * max(1.0, float(np.abs(p).max()))
+    if estimate:
+        lay2, sol2, _ = run(max(2, degree - 2), 2 * h_max, 2 * end_fraction)
+        est = max(est, float(np.abs(lay2.interpolate(sol2.p, xg) - p).max()))
+    arrays = dict(x=xg.copy(), p=p, dpdx=dpdx, h=-(g - 1.0) / a, gap=g, shear_bottom=shear, xi=xi_c(xg), b_over_H=BB)
+    for name, arr in arrays.items():
+        if not np.all(np.isfinite(arr)):
+            i = int(np.flatnonzero(~np.isfinite(arr))[0])
+            raise ConvergenceError(f"extended layer model produced a non-finite {name} at x = {xg[i]:.6g}")
+        arr.setflags(write=False)
+    settings = dict(layer="extended", nu=nu, ends=ends, width=width, sides=sides if finite else None, beta=beta,
+                    degree=degree, h_max=h_max, end_fraction=end_fraction, layer_nodes=len(lay.mesh.nodes),
+                    section_ratios=None if sec is None or isinstance(sec, _Flat) else len(sec.r))
+    return ExtendedResult(**arrays, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, method="extended-layer",
+                          message=f"Newton converged in {sol.newton_iterations} iterations (residual {sol.residual:.2g})",
+                          n_nodes=len(lay.mesh.nodes), newton_iterations=sol.newton_iterations, error_estimate=est,
+                          wall_time_s=time.perf_counter() - t0, pressure_at=p_at, xi_at=xi_c, b_over_H_at=bb_c,
+                          layer_model=settings, gap_fn=gap_fn)
+
+
+class _Flat:
+    """The cross-section of a layer on side rollers: plane strain across, s = 1."""
+
+    def __init__(self):
+        self.z = np.array([-1.0, 0.0, 1.0])
+        self.weights = np.array([1 / 6, 2 / 3, 1 / 6])
+        self.mid = 1
+        self.r = np.array([1.0])
+
+    def shape(self, r):
+        return np.ones((np.size(r), 3))
