@@ -1,0 +1,209 @@
+"""The layer beyond Winkler (ehd_reduced.layer, ehd_reduced.extended): the exact plane-strain
+kernel against an independent solution of Navier's equations, its long-wave expansion and
+incompressible limit, the discretised layer against the kernel and the expansion (orders),
+the end and side conditions, and the coupled model against the committed 2D and 3D
+references (dolfinx, validation/runs: an independent method)."""
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg as sl
+
+from ehd_reduced import cases, layer as ly, params
+from ehd_reduced.extended import solve_extended
+
+RUNS = Path(__file__).resolve().parent.parent / "validation" / "runs"
+
+
+def _kernel_by_expm(kd, nu):
+    """Surface displacement of a bonded layer (d = 1, lambda + 2G = 1) under cos(k x), from the
+    first-order system of Navier's equations for u = U(y) sin kx, v = V(y) cos kx, integrated
+    exactly by the matrix exponential; shear-free loaded surface at y = 0, bonded at y = 1."""
+    lam, G = nu / (1 - nu), (1 - 2 * nu) / (2 * (1 - nu))
+    M, k = lam + 2 * G, kd
+    A = np.zeros((4, 4))
+    A[0, 1] = 1
+    A[1, 0] = M * k ** 2 / G
+    A[1, 3] = (lam + G) * k / G
+    A[2, 3] = 1
+    A[3, 2] = G * k ** 2 / M
+    A[3, 1] = -(lam + G) * k / M
+    E = sl.expm(A)
+
+    def y0(U0, V0):
+        return np.array([U0, k * V0, V0, (-1 - lam * k * U0) / M])
+
+    c = E @ y0(0, 0)
+    a, b = E @ y0(1, 0) - c, E @ y0(0, 1) - c
+    U0, V0 = np.linalg.solve([[a[0], b[0]], [a[2], b[2]]], [-c[0], -c[2]])
+    return V0
+
+
+@pytest.mark.parametrize("nu", [0.0, 0.25, 0.3, 0.46, 0.49, 0.499])
+def test_compliance_closed_form_matches_navier_solution(nu):
+    for kd in (1e-3, 0.1, 0.5, 1.0, 3.0, 10.0):
+        assert ly.compliance(kd, nu) == pytest.approx(_kernel_by_expm(kd, nu), rel=1e-9), kd
+
+
+def test_compliance_long_wave_coefficient_and_order():
+    """C = 1 + c2 (k d)^2 + O((k d)^4): the remainder over (k d)^4 settles as k d -> 0."""
+    for nu in (0.1, 0.3, 0.46, 0.49):
+        r = [(ly.compliance(t, nu) - 1 - ly.c2(nu) * t * t) / t ** 4 for t in (0.02, 0.01, 0.005)]
+        assert abs(r[1] - r[2]) < 0.01 * abs(r[2]) + 1e-3, (nu, r)
+    assert ly.c2(0.25) == 0.0  # Winkler is exact to second order at nu = 1/4 (lambda = G)
+    assert ly.compliance(1e-5, 0.3) == pytest.approx(1 + ly.c2(0.3) * 1e-10, abs=1e-15)
+    # thick layers: the half-space, C -> (1 - nu) / (G' k d) = 2 (1 - nu)^2 / ((1 - 2 nu) k d)
+    for nu in (0.3, 0.49):
+        assert ly.compliance(40.0, nu) * 40.0 * (1 - 2 * nu) / (2 * (1 - nu) ** 2) == pytest.approx(1, rel=1e-12)
+
+
+def test_incompressible_limit_is_the_thin_layer_law():
+    """As nu -> 1/2 the response in units of 1/G tends to (k d)^2 / 3 (u = -Delta^3 p'' / 3G),
+    in the kernel and in the variable-thickness expansion."""
+    G_over_M = lambda nu: (1 - 2 * nu) / (2 * (1 - nu))  # noqa: E731
+    dev = []
+    for kd in (1e-2, 2e-2):
+        vals = [ly.compliance(kd, 0.5 - e) * G_over_M(0.5 - e) / kd ** 2 for e in (1e-6, 1e-12)]
+        # what remains: Winkler's share G'/(k d)^2 (-> 0 with 1 - 2 nu) and O((k d)^2)
+        assert vals[0] - vals[1] == pytest.approx(G_over_M(0.5 - 1e-6) / kd ** 2, rel=0.05), vals
+        dev.append(vals[1] - 1 / 3)
+    assert 3.5 < dev[1] / dev[0] < 4.5, dev  # the incompressible kernel's own (k d)^2 term
+    x = np.linspace(-1, 1, 20001)
+    d = 0.05 * (1 + 0.4 * np.sin(2 * x))
+    p = np.cos(3 * x)
+    dp = -3 * np.sin(3 * x)
+    dd = 0.05 * 0.8 * np.cos(2 * x)
+    law = -(3 * d ** 2 * dd * dp + d ** 3 * (-9 * np.cos(3 * x))) / 3  # -(Delta^3 p')' / 3, by hand
+    nu = 0.5 - 1e-9
+    got = ly.long_wave(x, p, d, nu) * (1 - 2 * nu) / (2 * (1 - nu))
+    inner = slice(100, -100)
+    assert np.abs(got - law)[inner].max() < 1e-6 * np.abs(law).max()
+
+
+@pytest.mark.parametrize("nu", [0.3, 0.49])
+def test_layer_converges_to_the_exact_kernel(nu):
+    """Uniform layer, rollers at x = +-L with k L = n pi (the exact solution meets them): the
+    discretised layer's surface displacement against C(k d, nu), refining across and along."""
+    L, d = 10.0, 1.0
+    k = 10 * np.pi / L  # k d = 3.14
+    errs = []
+    for q, hm in ((4, 0.1), (6, 0.05), (8, 0.025)):
+        lay = ly.Layer(lambda x: d + 0 * x, kappa=1 / L, nu=nu, ends="rollers", degree=q, h_max=hm)
+        u = lay.solve(np.cos(k * lay.mesh.nodes))
+        exact = ly.compliance(k * d, nu) * d * np.cos(k * lay.mesh.nodes)
+        errs.append(np.abs(u - exact).max() / abs(ly.compliance(k * d, nu)))
+    assert errs[0] > 3 * errs[1] > 9 * errs[2], errs
+    assert errs[-1] < 1e-5, errs
+
+
+@pytest.mark.parametrize("nu", [0.3, 0.46])
+def test_layer_against_the_long_wave_expansion(nu):
+    """A slender layer of varying thickness: layer - expansion is O(eps^5) (the expansion's
+    neglected term) while layer - Winkler is O(eps^3): the ratio of errors at eps and eps/2
+    lies near 32."""
+    err = []
+    for eps in (0.05, 0.025):
+        def d(x, eps=eps):
+            return eps * (1 + 0.3 * np.cos(np.pi * x))
+        lay = ly.Layer(d, kappa=1.0, nu=nu, ends="rollers", degree=6, h_max=0.01, end_fraction=0.25)
+        x = lay.mesh.nodes
+        u = lay.solve(np.cos(np.pi * x) + 0.5)
+        xf = np.linspace(-1, 1, 4001)
+        lw = np.interp(x, xf, ly.long_wave(xf, np.cos(np.pi * xf) + 0.5, d(xf), nu))
+        err.append(np.abs(u - lw).max())
+        assert np.abs(u - lw).max() < 0.2 * np.abs(u - d(x) * (np.cos(np.pi * x) + 0.5)).max()
+    assert 20 < err[0] / err[1] < 45, err
+
+
+def test_end_conditions_of_the_layer():
+    """Uniform pressure: on rollers the layer is in uniform compression (Winkler exactly, to
+    rounding); clamped ends hold the surface at 0; free ends let it bulge beyond Winkler."""
+    d = lambda x: 0.3 + 0 * x  # noqa: E731
+    out = {}
+    for ends in ly.ENDS:
+        lay = ly.Layer(d, kappa=0.2, nu=0.46, ends=ends, degree=6)
+        out[ends] = lay.solve(np.ones(len(lay.mesh.nodes)))
+    np.testing.assert_allclose(out["rollers"], 0.3, rtol=1e-10)
+    assert out["clamped"][0] == out["clamped"][-1] == 0.0
+    assert out["free"][0] > 1.5 * 0.3 and abs(out["free"][len(out["free"]) // 2] - 0.3) < 1e-4 * 0.3  # decays in ~Delta
+
+
+def test_cross_section_shapes():
+    """Side rollers: plane strain across (s = 1); free sides: 1 in the middle of a wide
+    section and a bulge at the edge; a narrow free section is softer than plane strain."""
+    roll = ly.CrossSection((0.05, 0.1), nu=0.46, sides="rollers")
+    np.testing.assert_allclose(roll.shapes, 1.0, rtol=1e-10)
+    free = ly.CrossSection((0.02, 1.0), nu=0.46, sides="free")
+    s = free.shape([0.02, 1.0])
+    assert abs(s[0, free.mid] - 1) < 1e-4 and s[0, -1] > 1.5
+    assert s[1, free.mid] > 1.5
+    clamped = ly.CrossSection((0.5, 0.6), nu=0.46, sides="clamped")
+    assert clamped.shape([0.5])[0, -1] == 0.0
+
+
+def _ref(name):
+    rows = list(csv.DictReader(open(RUNS / name / "gap_midplane.csv")))
+    return np.array([[float(r["x"]), float(r["gap_3d"]), float(r["gap_reduced"])] for r in rows])
+
+
+@pytest.mark.parametrize("run,case,system,width,sides,ends,bound", [
+    ("fig3b-table2-2d-fine", "fig3b", "table2", math.inf, None, "rollers", 0.005),
+    ("fig6a-table2-2d-fine", "fig6a", "table2", math.inf, None, "rollers", 0.005),
+    ("sensitivity-fig3b-table1-2d-layer-ends-free", "fig3b", "table1", math.inf, None, "free", 0.01),
+    ("fig3b-table1-wL10-fine", "fig3b", "table1", 0.1, "free", "rollers", 0.015),
+    ("sensitivity-fig3b-table2-wL10-layer-sides-clamped", "fig3b", "table2", 0.1, "clamped", "rollers", 0.015),
+])
+def test_extended_model_against_the_references(run, case, system, width, sides, ends, bound):
+    """Max |gap - reference| / max reference gap, the extended model against the dolfinx 2D/3D
+    references committed in validation/runs; the paper's Winkler model misses each by more."""
+    c = cases.run(case, system)
+    nu = (params.TABLE1 if system == "table1" else params.TABLE2).nu
+    ref = _ref(run)
+    r = solve_extended(c.xi_at, c.b_over_H_at, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar,
+                       beta=c.beta, nu=nu, ends=ends, width=width, sides=sides, estimate=False)
+    scale = ref[:, 1].max()
+    err = np.abs(r.gap_at(ref[:, 0]) - ref[:, 1]).max() / scale
+    winkler = np.abs(c.forward.gap_at(ref[:, 0]) - ref[:, 1]).max() / scale
+    assert err < bound and err < winkler / 3, (err, winkler)
+
+
+def test_finite_width_on_side_rollers_tends_to_the_slit():
+    """Side rollers = plane strain across; with the side walls far away (W / H huge) the
+    finite-width model is the 2D one."""
+    c = cases.run("fig3b", "table1")
+    kw = dict(gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar, beta=c.beta, nu=0.46, estimate=False)
+    slit = solve_extended(c.xi_at, 0.0, **kw)
+    wide = solve_extended(c.xi_at, 0.0, width=1e9, sides="rollers", **kw)
+    np.testing.assert_allclose(wide.gap, slit.gap, rtol=1e-8)
+    near = solve_extended(c.xi_at, 0.0, width=0.1, sides="rollers", **kw)
+    assert np.all(near.p >= slit.p - 1e-9) and near.p[0] > slit.p[0]  # the side walls take flux
+
+
+def test_extended_result_is_consistent():
+    """Its arrays obey the film equation: p' = -12 (g + b) / (g^3 (g + 4 b)) in 2D (integrated
+    by the trapezoidal rule on the output grid), the error estimate bounds the change
+    under refinement, and the gap at the outlet equals 1 + a u with the layer's response."""
+    c = cases.run("fig3b", "table2")
+    kw = dict(gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar, beta=c.beta, nu=0.49)
+    r = solve_extended(c.xi_at, 0.0, **kw)
+    x, p, g = r.x, r.p, r.gap
+    f = 12 / g ** 3
+    drop = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))])
+    assert np.abs((p[0] - p) - drop).max() < 1e-3 * p[0]
+    np.testing.assert_allclose(r.dpdx, -f, rtol=1e-12)
+    fine = solve_extended(c.xi_at, 0.0, degree=8, h_max=0.025, end_fraction=0.05, estimate=False, **kw)
+    assert np.abs(fine.p - r.p).max() <= r.error_estimate
+    assert r.layer_model["nu"] == 0.49 and r.layer_model["ends"] == "rollers"
+
+
+@pytest.mark.parametrize("kw,match", [
+    (dict(nu=0.5), "nu must lie in"), (dict(nu=None), "nu .* is required"), (dict(ends="glued"), "ends must be"),
+    (dict(width=-1.0), "width"), (dict(width=0.1, sides="x"), "sides must be"), (dict(beta=0.0), "beta must be > 0"),
+])
+def test_bad_arguments_name_the_parameter(kw, match):
+    args = dict(gamma=2e-4, kappa=0.2, phi0=3e-6, p0_bar=30.0, beta=0.05, nu=0.46)
+    args.update(kw)
+    with pytest.raises(ValueError, match=match):
+        solve_extended(1.0, 0.0, **args)
