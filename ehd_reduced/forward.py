@@ -49,6 +49,7 @@ max(xi) / kappa)^(1/4), g_out = 1 + (phi0/gamma) xi(1/kappa) p0_bar, at most
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -56,7 +57,7 @@ from typing import Callable
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicHermiteSpline
-from scipy.linalg import solve_banded
+from scipy.linalg import LinAlgError, get_lapack_funcs
 
 from . import _cheb as cheb
 from . import _validate as v
@@ -201,18 +202,19 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
         n_out = int(np.size(x))
     lim = memory.check(f"solve(method={method!r}) on {n_out} points",
                        memory.estimate_solve(n_out, chosen, **options), max_memory)
-    xg = np.linspace(lo, hi, 1001) if x is None else v.grid("x", x, lo=lo, hi=hi)
+    xg = _default_grid(lo, hi) if x is None else v.grid("x", x, lo=lo, hi=hi)
     xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
     bb_c = coefficient("b_over_H", b_over_H, lo=lo, hi=hi, x=xg, interp=interp, allow_zero=True,
                        upper=v.SLIP_MAX)
     a = phi0 / gamma
-    xi_out = float(xi_c(np.array([hi]))[0])
+    # the coefficients on the output grid, evaluated once: the solvers and the result reuse them
+    xi_grid = xi_c(xg)
+    xi_out = float(xi_grid[-1] if xg[-1] == hi else xi_c(np.array([hi]))[0])
     g_out = 1.0 + a * xi_out * p0_bar
     if g_out <= _G_CLOSED:
         raise ChannelClosedError(hi, f"at the outlet 1 + a xi p0_bar = {g_out:.3g} with p0_bar = {p0_bar:g}")
-    xi_grid = xi_c(xg)  # reused for the result
     _check_gap_range(a, xi_grid, xi_out, g_out, kappa, phi0, gamma, p0_bar)
-    prob = _Problem(lo, hi, a, p0_bar, xi_c, bb_c, rtol, lim)
+    prob = _Problem(lo, hi, a, p0_bar, xi_c, bb_c, rtol, lim, xi_grid, bb_c(xg))
 
     try:
         sol = runners[chosen](prob, xg, **options) if chosen in ("hermite-simpson", "ivp") else \
@@ -232,6 +234,14 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
     return _result(prob, xg, sol, chosen, gamma, kappa, phi0, time.perf_counter() - t0, xi_grid)
 
 
+@functools.lru_cache(maxsize=16)
+def _default_grid(lo, hi):
+    """The default output grid, 1001 uniform points (read-only; shared by the solves on it)."""
+    xg = np.linspace(lo, hi, 1001)
+    xg.setflags(write=False)
+    return xg
+
+
 def _check_gap_range(a, xi_grid, xi_out, g_out, kappa, phi0, gamma, p0_bar):
     """Refuse parameters whose gap leaves double precision's comfortable range: the
     estimate is the uniform layer's closed form with the thickest xi, no slip."""
@@ -247,9 +257,16 @@ def _check_gap_range(a, xi_grid, xi_out, g_out, kappa, phi0, gamma, p0_bar):
             f"(estimate (g_out^4 + 96 (phi0/gamma) max xi / kappa)^(1/4)); the largest contribution is {culprit}")
 
 
+_OPTIONS = {}  # runner -> the names of its options (read from its signature once)
+
+
 def _check_options(method, chosen, runner, options):
-    import inspect
-    allowed = [n for n in inspect.signature(runner).parameters if n not in ("prob", "xg")]
+    allowed = _OPTIONS.get(runner)
+    if allowed is None:
+        import inspect
+        allowed = _OPTIONS[runner] = [n for n in inspect.signature(runner).parameters if n not in ("prob", "xg")]
+    if not options:
+        return
     extra = set(options) - set(allowed)
     if extra:
         via = f" (auto chose {chosen!r})" if method == "auto" else ""
@@ -266,14 +283,23 @@ class _Problem:
     bb: Coefficient
     rtol: float
     mem_limit: float = np.inf
+    xi_grid: np.ndarray | None = None  # xi and bb on the output grid xg (solve evaluates them once)
+    bb_grid: np.ndarray | None = None
+
+    def values(self, x, idx=None):
+        """(xi, bb) at x; taken from the output grid's values when x is xg[idx]."""
+        if idx is None or self.xi_grid is None:
+            return self.xi(x), self.bb(x)
+        return self.xi_grid[idx], self.bb_grid[idx]
 
     def f(self, x, p, XI=None, BB=None):
         XI = self.xi(x) if XI is None else XI
         BB = self.bb(x) if BB is None else BB
         return model.rhs(p, XI, BB, self.a)
 
-    def guess(self, x):
-        return model.frozen_guess(x, self.xi(x), self.bb(x), a=self.a, p0_bar=self.p0_bar, x_out=self.hi)
+    def guess(self, x, idx=None):
+        XI, BB = self.values(x, idx)
+        return model.frozen_guess(x, XI, BB, a=self.a, p0_bar=self.p0_bar, x_out=self.hi)
 
 
 @dataclass
@@ -330,6 +356,38 @@ def _closure_point(prob):
     if s.t_events and len(s.t_events[0]):
         return float(s.t_events[0][0])
     return None
+
+
+_GBSV = get_lapack_funcs(("gbsv",), (np.zeros((1, 1)),))[0]
+
+
+def _solve_banded(l_and_u, ab, b):
+    """``scipy.linalg.solve_banded(l_and_u, ab, b, check_finite=False)`` for float arrays
+    without its per-call checks: the same LAPACK routine (gbsv) on the same arrays, so the
+    same result to the last bit. ``b`` is overwritten (callers pass a temporary)."""
+    nl, nu = l_and_u
+    a2 = np.zeros((2 * nl + nu + 1, ab.shape[1]))
+    a2[nl:, :] = ab
+    _, _, x, info = _GBSV(nl, nu, a2, b, overwrite_ab=True, overwrite_b=True)
+    if info > 0:
+        raise LinAlgError("singular matrix")
+    if info < 0:
+        raise ValueError(f"illegal value in {-info}-th argument of internal gbsv")
+    return x
+
+
+class _Hermite:
+    """The cubic Hermite interpolant of p (slopes f) on X, built on its first call: a
+    solve whose caller never asks for p between the nodes does not pay for it."""
+
+    def __init__(self, X, p, slopes: Callable):
+        self._args, self._spline = (X, p, slopes), None
+
+    def __call__(self, x):
+        if self._spline is None:
+            X, p, slopes = self._args
+            self._spline = CubicHermiteSpline(X, p, slopes())
+        return self._spline(x)
 
 
 def _damped_update(p, dp, XI, a, X):
@@ -430,11 +488,13 @@ def _solve_chebyshev(prob, n=None, n_max=513, breakpoints=()):
 
 
 # ---------------------------------------------------------- Hermite-Simpson
-def _hs_newton(prob, X, p, max_iter=60, loose=False):
+def _hs_newton(prob, X, p, max_iter=60, loose=False, idx=None):
+    """Newton on the grid X (``idx``: X is the output grid's xg[idx], whose coefficient
+    values are known)."""
     XL, XR = X[:-1], X[1:]
     h = XR - XL
     XM = 0.5 * (XL + XR)
-    XI, BB = prob.xi(X), prob.bb(X)
+    XI, BB = prob.values(X, idx)
     XIM, BBM = prob.xi(XM), prob.bb(XM)
     a = prob.a
     n = X.size
@@ -442,19 +502,20 @@ def _hs_newton(prob, X, p, max_iter=60, loose=False):
     ab = np.zeros((2, n))
     ab[1, -1] = 1.0
     R = np.empty(n)
+    h6, h8 = h / 6.0, h / 8.0
     for it in range(1, max_iter + 1):
         f, df = model.rhs_and_derivative(p, XI, BB, a)
         pl, pr, fl, fr, dfl, dfr = p[:-1], p[1:], f[:-1], f[1:], df[:-1], df[1:]
-        pm = 0.5 * (pl + pr) + h / 8.0 * (fl - fr)
+        pm = 0.5 * (pl + pr) + h8 * (fl - fr)
         gm = model.gap(pm, XIM, a)
         if gm.min() <= _G_CLOSED:
             raise _NotConverged("midpoint gap not positive", XM[int(np.argmin(gm))])
         fm, dfm = model.rhs_and_derivative(pm, XIM, BBM, a)
-        R[:-1] = pr - pl - h / 6.0 * (fl + 4.0 * fm + fr)
+        R[:-1] = pr - pl - h6 * (fl + 4.0 * fm + fr)
         R[-1] = p[-1] - prob.p0_bar
-        ab[1, :-1] = -1.0 - h / 6.0 * (dfl + 4.0 * dfm * (0.5 + h / 8.0 * dfl))
-        ab[0, 1:] = 1.0 - h / 6.0 * (4.0 * dfm * (0.5 - h / 8.0 * dfr) + dfr)
-        dp = solve_banded((0, 1), ab, -R, check_finite=False)
+        ab[1, :-1] = -1.0 - h6 * (dfl + 4.0 * dfm * (0.5 + h8 * dfl))
+        ab[0, 1:] = 1.0 - h6 * (4.0 * dfm * (0.5 - h8 * dfr) + dfr)
+        dp = _solve_banded((0, 1), ab, -R)
         p, step = _damped_update(p, dp, XI, a, X)
         size = np.abs(step * dp).max()
         scale = max(1.0, np.abs(p).max())
@@ -489,10 +550,8 @@ def _prolong(Xn, Xk, pk, fk):
     idx = _coarsen(Xn)
     out = np.empty(Xn.size)
     out[idx] = pk
-    mask = np.ones(Xn.size, dtype=bool)
-    mask[idx] = False
-    i = np.flatnonzero(mask)
-    j = np.searchsorted(idx, i) - 1  # coarse interval holding fine node i
+    i = np.arange(1, Xn.size - 1, 2)  # the fine nodes between coarse ones: every odd one but the last node
+    j = np.arange(i.size)  # the coarse interval holding fine node i = 2 j + 1
     x0, x1 = Xk[j], Xk[j + 1]
     h = x1 - x0
     t = (Xn[i] - x0) / h
@@ -513,53 +572,60 @@ def _solve_hs(prob, xg, refine=None, max_points=4_000_000):
     iters = 0
 
     last_f = {}
+    ALL = slice(None)  # "the grid is xg itself"
 
-    def run(X, guess, loose=False):
+    def sub(on, k):
+        """The indices into xg of the grid xg[on][k] (None: not a subset of xg)."""
+        return None if on is None else (k if on is ALL else on[k])
+
+    def run(X, guess, loose=False, on=None):
         nonlocal iters
-        p, it, f = _hs_newton(prob, X, guess, loose=loose)
+        p, it, f = _hs_newton(prob, X, guess, loose=loose, idx=on)
         iters += it
         last_f[X.size] = f
         return p
 
-    def hermite(X, p, fresh=False):
-        f = prob.f(X, p) if fresh or X.size not in last_f else last_f[X.size]
-        if fresh:
-            return CubicHermiteSpline(X, p, f)
+    def hermite(X, p):
+        f = prob.f(X, p) if X.size not in last_f else last_f[X.size]
         return lambda Xn: _prolong(Xn, X, p, f)
 
-    def nested(X):
-        """Newton on X; on large grids (> 4097 points) started from coarser subsets
-        of X (nested iteration), which leaves one or two Newton steps on the fine
-        grid. On smaller grids the frozen-coefficient guess is cheaper (measured
+    def nested(X, on=None):
+        """Newton on X (= xg[on], if on is not None); on large grids (> 4097 points) started
+        from coarser subsets of X (nested iteration), which leaves one or two Newton steps on
+        the fine grid. On smaller grids the frozen-coefficient guess is cheaper (measured
         with ``bench``)."""
         chain = [np.arange(X.size)]
         while chain[-1].size > 4097:
             chain.append(chain[-1][_coarsen(X[chain[-1]])])
         Xk = X[chain[-1]]
-        pk = run(Xk, prob.guess(Xk), loose=len(chain) > 1)
+        onk = sub(on, chain[-1])
+        pk = run(Xk, prob.guess(Xk, onk), loose=len(chain) > 1, on=onk)
         for level, idx in enumerate(reversed(chain[:-1])):
             Xn = X[idx]
-            pk = run(Xn, hermite(Xk, pk)(Xn), loose=level < len(chain) - 2)
+            pk = run(Xn, hermite(Xk, pk)(Xn), loose=level < len(chain) - 2, on=sub(on, idx))
             Xk = Xn
         return pk
 
     if refine is not None:
         r = v.integer("refine", refine, 1)
         X = _subdivide(xg, r)
-        p = nested(X)
+        on = ALL if r == 1 else None
+        p = nested(X, on)
         # Richardson estimate against every other node (one more solve, started from p)
         idx = _coarsen(X)
-        est = float(np.abs(p[idx] - run(X[idx], p[idx].copy())).max()) / 15.0 if X.size >= 5 else 0.0
+        est = float(np.abs(p[idx] - run(X[idx], p[idx].copy(), on=sub(on, idx))).max()) / 15.0 \
+            if X.size >= 5 else 0.0
         msg = f"converged on {X.size} points (refine = {r}, no error control), Richardson error estimate {est:.2e}"
     else:
         if xg.size >= 5:
-            Xc = xg[_coarsen(xg)]
-            pc = nested(Xc)
-            r, X = 1, xg
-            p = run(X, hermite(Xc, pc)(X))
+            ic = _coarsen(xg)
+            Xc = xg[ic]
+            pc = nested(Xc, ic)
+            r, X, on = 1, xg, ALL
+            p = run(X, hermite(Xc, pc)(X), on=on)
         else:
-            Xc, r = xg, 2
-            pc = run(Xc, prob.guess(Xc))
+            Xc, r, on = xg, 2, None
+            pc = run(Xc, prob.guess(Xc, ALL), on=ALL)
             X = _subdivide(xg, 2)
             p = run(X, hermite(Xc, pc)(X))
         while True:
@@ -584,10 +650,10 @@ def _solve_hs(prob, xg, refine=None, max_points=4_000_000):
                     f"{X.size} points)", need, prob.mem_limit))
             Xc, pc = X, p
             r *= 2
-            X = _subdivide(xg, r)
+            X, on = _subdivide(xg, r), None
             p = run(X, hermite(Xc, pc)(X))
         msg = f"converged on {X.size} points (output grid x {r}), Richardson error estimate {est:.2e}"
-    spline = hermite(X, p, fresh=True)
+    spline = _Hermite(X, p, lambda: prob.f(X, p, *prob.values(X, on)))
     exact = p[::r] if X.size == r * (xg.size - 1) + 1 else None
     return _Solution(spline, X.size, iters, est, msg, exact)
 
@@ -640,7 +706,7 @@ def _fd_error_estimate(prob, p, XI, BB, hstep):
     tau[0] = -hstep**2 / 3.0 * d3[0]
     rhs = A * tau
     rhs[-1] = 0.0
-    e = solve_banded((1, 2), _fd_jacobian(prob, g, Dp, A, XI, BB, hstep), -rhs, check_finite=False)
+    e = _solve_banded((1, 2), _fd_jacobian(prob, g, Dp, A, XI, BB, hstep), -rhs)
     return float(np.abs(e).max())
 
 
@@ -659,16 +725,15 @@ def _solve_fd(prob, n=1001, tol=1e-10, max_iter=100):
         if size.max() < tol:
             break
         ab = _fd_jacobian(prob, g, Dp, A, XI, BB, hstep)
-        dp = solve_banded((1, 2), ab, -R, check_finite=False)
+        dp = _solve_banded((1, 2), ab, -R)
         p, step = _damped_update(p, dp, XI, a, X)
         if step == 1.0 and np.abs(dp).max() <= 1e-13 * max(1.0, np.abs(p).max()):
             break  # the update is at roundoff level: the residual cannot fall further at this n
     else:
         raise _NotConverged(f"relative residual {size.max():.2e} > tol = {tol:g} after {max_iter} Newton iterations",
                             X[int(np.argmax(size))])
-    f = prob.f(X, p)
     est = _fd_error_estimate(prob, p, XI, BB, hstep)
-    return _Solution(CubicHermiteSpline(X, p, f), n, it - 1, est,
+    return _Solution(_Hermite(X, p, lambda: prob.f(X, p)), n, it - 1, est,
                      f"converged: relative residual {size.max():.2e} after {it - 1} Newton iterations on {n} nodes, "
                      f"truncation error estimate {est:.2e}")
 
@@ -700,7 +765,7 @@ def _solve_ivp(prob, xg=None, integrator="DOP853"):
 
 def _result(prob, xg, sol, method, gamma, kappa, phi0, wall, XI):
     p = np.asarray(sol.p_at(xg) if sol.at_output is None else sol.at_output, dtype=float)
-    BB = prob.bb(xg)
+    BB = prob.bb_grid
     g = model.gap(p, XI, prob.a)
     bad = ~np.isfinite(p)
     if np.any(bad):

@@ -311,3 +311,35 @@ def test_damped_update_halves_until_the_gap_stays_positive():
     assert ei.value.x == 2.0  # where the current gap is smallest
     with pytest.raises(_NotConverged):  # a step to NaN is never taken
         _damped_update(p, np.array([np.nan, 0.0, 0.0]), XI, 1.0, X)
+
+
+def test_banded_solve_is_scipys_to_the_last_bit():
+    from scipy.linalg import LinAlgError, solve_banded
+
+    from ehd_reduced.forward import _solve_banded
+    rng = np.random.default_rng(3)
+    for lu in ((0, 1), (1, 2)):
+        ab = rng.normal(size=(sum(lu) + 1, 50))
+        ab[lu[1]] += 4.0  # diagonally dominant
+        b = rng.normal(size=50)
+        np.testing.assert_array_equal(_solve_banded(lu, ab, b.copy()), solve_banded(lu, ab, b, check_finite=False))
+    with pytest.raises(LinAlgError, match="singular"):
+        _solve_banded((0, 1), np.array([[0.0, 1.0], [1.0, 0.0]]), np.ones(2))
+
+
+def test_default_solve_evaluates_the_layer_on_the_output_grid_once():
+    # the coefficients on the output grid are computed once and reused by the solver and the
+    # result (a spline layer costs ~0.1 ms per 1001 points); the dense interpolant of p is
+    # built only when asked for
+    sizes = []
+
+    def xi(z):
+        sizes.append(np.size(z))
+        return 1.0 - 0.3 * np.exp(-np.asarray(z) ** 2)
+    r = solve(xi, 0.1, gamma=GAMMA, kappa=KAPPA, phi0=PHI0, p0_bar=35.0)
+    assert r.n_nodes == 1001 and sizes.count(1001) == 1, sizes
+    assert r.pressure_at._spline is None
+    np.testing.assert_allclose(r.pressure_at(r.x), r.p, rtol=1e-15)  # at the nodes: the nodes' values
+    assert r.pressure_at._spline is not None
+    f = solve(xi, 0.1, gamma=GAMMA, kappa=KAPPA, phi0=PHI0, p0_bar=35.0, method="fd-newton")
+    assert f.pressure_drop == pytest.approx(r.pressure_drop, rel=1e-5)
