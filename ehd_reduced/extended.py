@@ -119,7 +119,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
         kw = {}
         if finite and sides != "rollers":
             r = delta(nodes) / W
-            kw = dict(section=_section(float(r.min()), float(r.max()), nu, sides, q),
+            kw = dict(section=_section(float(r.min()), float(r.max()), nu, sides, max(8, q + 2)),
                       delta=lambda z: delta(z) / W, width_over_H=width / gamma)
         elif finite:  # rollers: plane strain across, s = 1; only the side walls' deficit remains
             kw = dict(section=_Flat(), delta=lambda z: 0 * np.asarray(z, float), width_over_H=width / gamma)

@@ -345,14 +345,16 @@ class CrossSection:
     average over the width are those of the thinnest section's mesh.
     """
 
-    def __init__(self, r_range, *, nu, sides="free", degree=6, ratio=1.08):
+    def __init__(self, r_range, *, nu, sides="free", degree=8, ratio=1.08, end_fraction=0.05, h_max=0.05):
         if sides not in SIDES:
             raise ValueError(f"sides must be one of {', '.join(map(repr, SIDES))}; got {sides!r}")
         lo, hi = float(min(r_range)), float(max(r_range))
         n = max(2, int(math.ceil(math.log(hi / lo) / math.log(ratio))) + 1) if hi > lo else 2
         self.r = np.geomspace(lo / 1.001, hi * 1.001, n)
         self.nu, self.sides = nu, sides
-        base = Layer(lambda z: self.r[0] + 0 * z, kappa=1.0, nu=nu, ends=sides, degree=degree, h_max=0.05)
+        opts = dict(kappa=1.0, nu=nu, ends=sides, degree=degree, h_max=h_max, end_fraction=end_fraction)
+        base = Layer(lambda z: self.r[0] + 0 * z, **opts)
+        self._base = base
         z = base.mesh.nodes
         self.z = 0.5 * (z - z[::-1])  # exactly symmetric
         e = base.mesh.edges
@@ -365,11 +367,14 @@ class CrossSection:
         self.mid = int(np.argmin(np.abs(self.z)))
         shapes = []
         for r in self.r:
-            lay = base if r == self.r[0] else Layer(lambda zz, r=r: r + 0 * zz, kappa=1.0, nu=nu, ends=sides,
-                                                      degree=degree, h_max=0.05)
+            lay = base if r == self.r[0] else Layer(lambda zz, r=r: r + 0 * zz, **opts)
             u = lay.solve(np.ones(len(lay.mesh.nodes)))
             shapes.append(lay.interpolate(u, self.z) / r)
         self.shapes = np.array(shapes)  # (n_r, n_z)
+
+    def shape_at(self, r, z):
+        """s at arbitrary span-wise points z (in [-1, 1]) for one thickness ratio r (P2 interpolation)."""
+        return self._base.interpolate(self.shape([r])[0], np.asarray(z, float))
 
     def shape(self, r):
         """s(z) at the section points for each thickness ratio in r: (len(r), len(z))."""
