@@ -181,3 +181,119 @@ class _Flat:
 
     def shape(self, r):
         return np.ones((np.size(r), 3))
+
+
+def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf,
+                       sides="free", x=None, xi_floor=1e-3, regularize=True, accept=(), tol=1e-2, max_iter=30,
+                       interp="pchip", degree=6, h_max=0.05, end_fraction=0.1):
+    """Inverse problem B with the extended layer: the profile xi (with beta, phi0, p0_bar) whose
+    extended-model midplane gap meets the target.
+
+    Starts from the paper's inverse B (Winkler; its outlet pressure p0_bar is kept, so the
+    design is the paper's where Winkler is right) and corrects the thickness where the extended
+    model's gap misses: Delta <- Delta ((T - 1) / (g - 1))^(1/s), g the extended forward solve
+    of the current layer, s the local exponent of the deflection in the thickness (1 for
+    Winkler; estimated per point from the last two iterations, in [1, 4]); until
+    max |g - T| <= tol x max T. The verifying solve is the returned ``forward``; the
+    ``regularisation`` lists the corrections and the Winkler design's own steps. A target the
+    iteration cannot meet in ``max_iter`` corrections (a feature narrower than the layer is
+    thick, which the layer smooths away; a gap that needs suction) raises
+    InfeasibleTargetError naming where it misses and by how much. Parameters as
+    :func:`ehd_reduced.inverse_b` and :func:`solve_extended`; ``tol`` relative to max target.
+    """
+    from . import inverse as inv
+    from .errors import InfeasibleTargetError
+
+    nu, ends, width, sides = check_layer_args(nu, ends, width, sides)
+    tol = v.in_range("tol", tol, 0.0, 1.0, lo_open=True)
+    if not (isinstance(max_iter, int) and 1 <= max_iter <= 1000):
+        raise ValueError(f"max_iter must be an integer in [1, 1000]; got {max_iter!r}")
+    kappa = v.kappa(kappa)
+    lo, hi = -1.0 / kappa, 1.0 / kappa
+    xg = np.linspace(lo, hi, 1001) if x is None else v.grid("x", x, lo=lo, hi=hi)
+    d0 = inv.inverse_b(gap, b_over_H, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=xg, xi_floor=xi_floor,
+                       regularize=regularize, accept=accept, interp=interp)
+    target = np.asarray(d0.gap_target, float)
+    scale = float(np.abs(target).max())
+    if np.any(np.abs(target - 1.0) < 1e-9):
+        i = int(np.argmin(np.abs(target - 1.0)))
+        raise InfeasibleTargetError("gap of 1 (no deflection) in the extended-layer design", float(xg[i]),
+                                    "the thickness correction divides by the deflection g - 1",
+                                    reason="a gap of exactly 1 needs no pressure or no layer there")
+    per_beta = d0.phi0 / d0.beta  # phi0 / beta is the system's (phi0 grows with the layer)
+    thick = d0.beta * d0.xi_at(xg)  # Delta / L on the grid
+    history, best = [], None
+    prev = None
+    step = None
+
+    def forward(th):
+        b = float(th.max())
+        return b, th / b, solve_extended(th / b, d0.b_over_H_at, gamma=gamma, kappa=kappa, phi0=per_beta * b,
+                                         p0_bar=d0.p0_bar, beta=b, nu=nu, ends=ends, width=width, sides=sides, x=xg,
+                                         interp=interp, degree=degree, h_max=h_max, end_fraction=end_fraction,
+                                         estimate=False)
+    if math.isfinite(width) and sides != "rollers":
+        # start nearer: a narrow section deflects s(0; Delta / W) times the plane-strain value
+        W = width  # Delta / L over W / L
+        for _ in range(3):
+            r = thick / W
+            sec = _section(float(r.min()), float(r.max()), nu, sides, max(8, degree + 2))
+            thick = d0.beta * d0.xi_at(xg) / sec.shape(r)[:, sec.mid]
+    try:
+        b_k, xi_k, f = forward(thick)
+    except (ChannelClosedError, ConvergenceError):  # the narrow-section start overshoots: start from Winkler's
+        thick = d0.beta * d0.xi_at(xg)
+        b_k, xi_k, f = forward(thick)
+    omega = 1.0
+    for k in range(1, max_iter + 1):
+        err = float(np.abs(f.gap - target).max()) / scale
+        if history:
+            omega = max(0.125, 0.5 * omega) if err > history[-1] else min(1.0, 1.5 * omega)
+        history.append(err)
+        if best is None or err < best[0]:
+            best = (err, b_k, xi_k, f, thick)
+        elif err > 2 * best[0]:  # restart from the best layer with a shorter step
+            _, b_k, xi_k, f, thick = best
+            prev = None
+        if err <= tol or k == max_iter:
+            break
+        # where the layer deflects the wrong way (the end boundary layers: material pushed along
+        # the layer bulges at a roller end), thin it: its push along the layer falls as Delta^3
+        ratio = np.where((f.gap - 1.0) * (target - 1.0) > 0, (target - 1.0) / (f.gap - 1.0), 0.5)
+        s = np.ones_like(thick)
+        if prev is not None:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                dl = np.log(thick / prev[0])
+                dg = np.log((f.gap - 1.0) / (prev[1] - 1.0))
+            ok = (np.abs(dl) > 1e-6) & np.isfinite(dg)
+            s[ok] = np.clip(dg[ok] / dl[ok], 1.0, 4.0)
+        prev = (thick, f.gap)
+        lam = omega
+        for _ in range(6):  # back off a step that closes the channel
+            trial = thick * np.clip(ratio, 0.5, 2.0) ** (lam / s)
+            trial = np.maximum(trial, xi_floor * trial.max())
+            try:
+                b_k, xi_k, f = forward(trial)
+                break
+            except (ChannelClosedError, ConvergenceError):
+                lam *= 0.5
+        else:
+            break
+        thick = trial
+    err, b_k, xi_k, f, _ = best
+    if err > tol:
+        i = int(np.argmax(np.abs(f.gap - target)))
+        raise InfeasibleTargetError(
+            "gap missed by the extended-layer design", float(xg[i]),
+            f"max |gap - target| = {err:.3g} x max target after {len(history)} corrections "
+            f"(history {', '.join(f'{e:.2g}' for e in history)}); tol = {tol:g}",
+            miss=err * scale, reason="the thickness correction does not converge: a target feature narrower than "
+            "the layer's thickness, or one that needs a thickness the layer cannot have")
+    steps = (f"extended layer ({ends} ends" + (f", W/L = {width:g}, {sides} sides" if math.isfinite(width) else "")
+             + f", nu = {nu:g}): {len(history)} thickness corrections, max error / max target "
+             + ", ".join(f"{e:.2g}" for e in history),) + tuple(d0.regularisation)
+    target.setflags(write=False)
+    return inv.DesignResult(problem="B", x=f.x, xi=f.xi, b_over_H=f.b_over_H, gap_target=target, gap=f.gap,
+                            target_error=float(np.abs(f.gap - target).max()), gamma=gamma, kappa=kappa, beta=b_k,
+                            phi0=per_beta * b_k, p0_bar=d0.p0_bar, regularisation=steps, tol=tol,
+                            accepted=d0.accepted, forward=f, xi_at=f.xi_at, b_over_H_at=d0.b_over_H_at)
