@@ -55,6 +55,37 @@ def _section(r_lo, r_hi, nu, sides, degree):
     return ly.CrossSection((r_lo, r_hi), nu=nu, sides=sides, degree=degree)
 
 
+_LAYERS: dict = {}
+
+
+def _layer(delta, kappa, nu, ends, degree, h_max, end_fraction):
+    """The discretised layer, reused while the same layer is solved again (flow sweeps, designs):
+    keyed by its settings and its thickness at the mesh's nodes."""
+    half = 1.0 / kappa
+    ends_d = np.asarray(delta(np.array([-half, half])), float)
+    edges = ly.element_edges(kappa, float(ends_d[0]), float(ends_d[1]), h_max=h_max, end_fraction=end_fraction)
+    nodes = np.empty(2 * len(edges) - 1)
+    nodes[0::2] = edges
+    nodes[1::2] = 0.5 * (edges[:-1] + edges[1:])
+    d = np.asarray(delta(nodes), float)
+    key = (kappa, nu, ends, degree, h_max, end_fraction, d.tobytes())
+    lay = _LAYERS.get(key)
+    if lay is None:
+        lay = ly.Layer(lambda z: d if np.shape(z) == nodes.shape and np.array_equal(z, nodes) else delta(z),
+                       kappa=kappa, nu=nu, ends=ends, degree=degree, edges=edges)
+        if len(_LAYERS) >= 16:
+            _LAYERS.pop(next(iter(_LAYERS)))
+        _LAYERS[key] = lay
+    return lay
+
+
+def default_mesh(ends):
+    """(degree, h_max, end_fraction) that hold the layer to ~3e-4 of the max gap (measured against
+    meshes 8x finer on the paper's cases): rollers need little; free and clamped ends have a
+    stress singularity at the platform corner and need a graded, higher-order mesh."""
+    return (4, 0.1, 0.25) if ends == "rollers" else (8, 0.05, 0.05)
+
+
 def check_layer_args(nu, ends, width, sides):
     """Validate the extended model's settings; returns (nu, ends, width, sides)."""
     if nu is None:
@@ -71,8 +102,8 @@ def check_layer_args(nu, ends, width, sides):
 
 
 def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu, ends="rollers",
-                   width=math.inf, sides="free", x=None, interp="pchip", degree=6, h_max=0.05,
-                   end_fraction=0.1, estimate=True) -> ExtendedResult:
+                   width=math.inf, sides="free", x=None, interp="pchip", degree=None, h_max=None,
+                   end_fraction=None, estimate=True) -> ExtendedResult:
     """The forward problem with the extended layer (module docstring).
 
     Parameters as :func:`ehd_reduced.solve`, and
@@ -82,7 +113,8 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     width : W / L, the channel's half-width over L (> 0); inf (default) is the 2D slit.
     sides : the layer's side faces z = +-W: "free" (default), "clamped" or "rollers";
         ignored when width is inf.
-    degree, h_max, end_fraction : the layer's mesh (:class:`ehd_reduced.layer.Layer`).
+    degree, h_max, end_fraction : the layer's mesh (:class:`ehd_reduced.layer.Layer`); default
+        :func:`default_mesh` for the ends.
     estimate : also solve on a mesh of half the resolution for ``error_estimate``.
     """
     t0 = time.perf_counter()
@@ -92,6 +124,10 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     beta = v.positive("beta", beta)
     p0_bar = v.finite("p0_bar", p0_bar)
     nu, ends, width, sides = check_layer_args(nu, ends, width, sides)
+    dq, dh, de = default_mesh(ends)
+    degree = dq if degree is None else degree
+    h_max = dh if h_max is None else v.in_range("h_max", h_max, 1e-4, 1.0)
+    end_fraction = de if end_fraction is None else v.in_range("end_fraction", end_fraction, 1e-3, 1.0)
     lo, hi = -1.0 / kappa, 1.0 / kappa
     sampled = any(np.ndim(c) > 0 and not callable(c) for c in (xi, b_over_H))
     if x is None and sampled:
@@ -112,7 +148,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     W = width / kappa  # the half-width in units of x_c
 
     def run(q, hm, ef):
-        lay = ly.Layer(delta, kappa=kappa, nu=nu, ends=ends, degree=q, h_max=hm, end_fraction=ef)
+        lay = _layer(delta, kappa, nu, ends, q, hm, ef)
         nodes = lay.mesh.nodes
         from .forward import solve as winkler
         guess = winkler(xi_c, bb_c, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=nodes, rtol=1e-8).p
@@ -152,7 +188,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     shear = 6.0 / (g * (g + 4.0 * BB)) * q_mid
     est = np.finfo(float).eps * max(1.0, float(np.abs(p).max()))
     if estimate:
-        lay2, sol2, _ = run(max(2, degree - 2), 2 * h_max, 2 * end_fraction)
+        lay2, sol2, _ = run(max(2, degree - 2), min(1.0, 2 * h_max), min(1.0, 2 * end_fraction))
         est = max(est, float(np.abs(lay2.interpolate(sol2.p, xg) - p).max()))
     arrays = dict(x=xg.copy(), p=p, dpdx=dpdx, h=-(g - 1.0) / a, gap=g, shear_bottom=shear, xi=xi_c(xg), b_over_H=BB)
     for name, arr in arrays.items():
@@ -185,7 +221,7 @@ class _Flat:
 
 def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf,
                        sides="free", x=None, xi_floor=1e-3, regularize=True, accept=(), tol=1e-2, max_iter=30,
-                       interp="pchip", degree=6, h_max=0.05, end_fraction=0.1):
+                       interp="pchip", degree=None, h_max=None, end_fraction=None):
     """Inverse problem B with the extended layer: the profile xi (with beta, phi0, p0_bar) whose
     extended-model midplane gap meets the target.
 

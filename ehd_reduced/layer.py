@@ -309,6 +309,49 @@ class Layer:
         self.S = P.T.tocsr()  # nodal surface displacement <- free dofs
         self.surface_dofs = rows_free
 
+    # ---------------------------------------------------------- the coupled system's structure
+    def band(self):
+        """Ordering and banded pattern of the film + layer system (cached): unknowns node by node
+        along x (the node's pressure, then its free layer dofs)."""
+        if getattr(self, "_band", None) is not None:
+            return self._band
+        nxn, q, nf = len(self.mesh.nodes), self.mesh.degree, len(self.free)
+        ne = len(self.mesh.edges) - 1
+        node_of = self.free // (2 * (q + 1))
+        key = np.concatenate([np.arange(nxn) * (nf + 1.0) - 0.5, node_of * (nf + 1.0) + np.arange(nf) / (nf + 1.0)])
+        order = np.argsort(key, kind="stable")
+        pos = np.empty_like(order)
+        pos[order] = np.arange(order.size)
+        ip, iu = pos[:nxn], pos[nxn:]
+        ii = np.arange(nxn - 1)
+        Kc, Bc = self.K.tocoo(), self.B.tocoo()
+        lay_r = np.concatenate([iu[Kc.row], iu[Bc.row]])
+        lay_c = np.concatenate([iu[Kc.col], ip[Bc.col]])
+        lay_v = np.concatenate([Kc.data, -Bc.data])
+        rows0 = np.concatenate([ip[ii], ip[ii], [ip[-1]], lay_r])
+        cols0 = np.concatenate([ip[ii], ip[ii + 1], [ip[-1]], lay_c])
+        vals0 = np.concatenate([-np.ones(nxn - 1), np.ones(nxn - 1), [1.0], lay_v])
+        el = 2 * np.arange(ne)[:, None] + np.arange(3)[None, :]
+        sub = np.arange(2 * ne).reshape(ne, 2)
+        fr = np.repeat(sub[:, :, None], 3, axis=2)
+        fc = np.broadcast_to(el[:, None, :], (ne, 2, 3))
+        surf = self.surface_dofs
+        has = surf[fc] >= 0
+        rows1, cols1 = ip[fr[has]], iu[surf[fc[has]]]
+        lo = int(max(0, np.max(np.concatenate([rows0 - cols0, rows1 - cols1]))))
+        up = int(max(0, np.max(np.concatenate([cols0 - rows0, cols1 - rows1]))))
+        n = nxn + nf
+        shape = (lo + up + 1, n)
+
+        def dense(r, c, v):
+            flat = (up + r - c) * n + c
+            return np.bincount(flat, weights=v, minlength=shape[0] * n).reshape(shape)
+        ab_layer = dense(lay_r, lay_c, lay_v)  # the layer's rows, the film rows as p = given
+        ab_layer[up, ip] = 1.0
+        self._band = dict(pos=pos, ip=ip, iu=iu, lo=lo, up=up, n=n, ab0=dense(rows0, cols0, vals0),
+                          ab_layer=ab_layer, flat1=(up + rows1 - cols1) * n + cols1, has=has, el=el)
+        return self._band
+
     # ---------------------------------------------------------- use
     def solve(self, p_nodes):
         """Surface displacement at the x nodes under the nodal pressure p (one linear solve)."""
@@ -434,13 +477,8 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
     nxn = len(nodes)
     q = layer.mesh.degree
     nf = len(layer.free)
-    # ordering: node by node, the pressure first, then the node's free layer dofs
-    node_of = layer.free // (2 * (q + 1))
-    key = np.concatenate([np.arange(nxn) * (nf + 1.0) - 0.5, node_of * (nf + 1.0) + np.arange(nf) / (nf + 1.0)])
-    order = np.argsort(key, kind="stable")  # position -> unknown
-    pos = np.empty_like(order)
-    pos[order] = np.arange(order.size)  # unknown -> position
-    ip, iu = pos[:nxn], pos[nxn:]
+    bd = layer.band()
+    pos, ip, iu, lo, up, n = bd["pos"], bd["ip"], bd["iu"], bd["lo"], bd["up"], bd["n"]
     surf = layer.surface_dofs  # free index of the surface v dof above each node (-1: fixed)
     # quadrature on the 2 ne sub-intervals [x_i, x_{i+1}]
     tq, wq = _gauss01(4)
@@ -450,7 +488,7 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
     xq = e[:-1, None] + h[:, None] * t[None, :]
     bq = np.broadcast_to(np.asarray(bb(xq.ravel()), float).reshape(ne, 8) if callable(bb) else float(bb), (ne, 8))
     wts = 0.5 * h[:, None] * np.concatenate([wq, wq])[None, :]
-    el = 2 * np.arange(ne)[:, None] + np.arange(3)[None, :]
+    el = bd["el"]
 
     def surface(U):
         w = np.zeros(nxn)
@@ -504,32 +542,10 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
         R[nxn:] = layer.K @ U - layer.B @ p
         return R, dI
 
-    # the constant part of the Jacobian, in positions
-    ii = np.arange(nxn - 1)
-    Kc = layer.K.tocoo()
-    Bc = layer.B.tocoo()
-    rows0 = np.concatenate([ip[ii], ip[ii], [ip[-1]], iu[Kc.row], iu[Bc.row]])
-    cols0 = np.concatenate([ip[ii], ip[ii + 1], [ip[-1]], iu[Kc.col], ip[Bc.col]])
-    vals0 = np.concatenate([-np.ones(nxn - 1), np.ones(nxn - 1), [1.0], Kc.data, -Bc.data])
-    sub = np.arange(2 * ne).reshape(ne, 2)
-    fr = np.repeat(sub[:, :, None], 3, axis=2)  # film row (interval) of each dI entry
-    fc = np.broadcast_to(el[:, None, :], (ne, 2, 3))  # node of each dI entry
-    has = surf[fc] >= 0
-    rows1 = ip[fr[has]]
-    cols1 = iu[surf[fc[has]]]
-    lo = int(max(0, np.max(np.concatenate([rows0 - cols0, rows1 - cols1]))))
-    up = int(max(0, np.max(np.concatenate([cols0 - rows0, cols1 - rows1]))))
-    n = nxn + nf
-    ab0 = np.zeros((lo + up + 1, n))
-    np.add.at(ab0, (up + rows0 - cols0, cols0), vals0)
-
+    has, flat1, ab0 = bd["has"], bd["flat1"], bd["ab0"]
     p = np.full(nxn, float(p0_bar)) if p_guess is None else np.asarray(p_guess, float).copy()
     # the layer under the guessed pressure: the same banded system with the film rows as p = guess
-    ab = np.zeros_like(ab0)
-    lay_rows = np.concatenate([iu[Kc.row], iu[Bc.row]])
-    lay_cols = np.concatenate([iu[Kc.col], ip[Bc.col]])
-    np.add.at(ab, (up + lay_rows - lay_cols, lay_cols), np.concatenate([Kc.data, -Bc.data]))
-    ab[up, ip] = 1.0
+    ab = bd["ab_layer"].copy()
     rhs = np.zeros(n)
     rhs[ip] = p
     U = solve_banded((lo, up), ab, rhs, check_finite=False)[iu]
@@ -537,7 +553,7 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
     res = np.inf
     for it in range(1, max_iter + 1):
         ab = ab0.copy()
-        np.add.at(ab, (up + rows1 - cols1, cols1), dI[has])
+        ab.ravel()[:] += np.bincount(flat1, weights=dI[has], minlength=ab.size)
         dz = solve_banded((lo, up), ab, -_to_pos(R, pos), check_finite=False)
         dz = dz[pos]  # back to unknown order
         dp, dU = dz[:nxn], dz[nxn:]
