@@ -16,7 +16,8 @@ The inputs (scene, level, options, memory estimate, the reduced design) and
 the output directory are checked on every rank before anything is built: a
 bad one is an error naming the file, key or option (exit 2), and nothing is
 written. The outputs are built in a hidden directory beside DIR and swapped
-in whole (``ehd_reduced._io.OutputDir``): DIR is always either the previous
+in whole (``ehd_reduced._io.OutputDir``, on rank 0, through
+:func:`geo.parallel.output_dir`): DIR is always either the previous
 complete result or the new one, never a mixture; a directory that this
 project did not make is never replaced; a second run into the same DIR
 while one is running is refused. A run that fails to converge exits 1 and
@@ -215,10 +216,7 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit
     run's ``run.json`` (the record of why), and nothing else."""
     from mpi4py import MPI
 
-    import geo
-    from ehd_reduced._io import OutputDir
-    from geo.parallel import agreed, on_root
-    from .problem import CouplingError, FSIProblem
+    from geo.parallel import agreed, output_dir
 
     comm = MPI.COMM_WORLD if comm is None else comm
     rank = comm.rank
@@ -229,35 +227,21 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit
     scene, level, ov, design, est_mb = agreed(comm, prepare, scene_path, level, overrides, comm.size,
                                                memory_limit_gb, code=2)
     times["reduced_design_s"] = time.perf_counter() - t0
-    box = {}
-
-    def _open():
-        box["out"] = OutputDir(out_dir, tool="ehd3d run").__enter__()
-        return str(box["out"].tmp), str(box["out"].target), _has_previous(box["out"].target)
-
-    tmp, target, had_previous = on_root(comm, _open, code=2)
-    tmp, target = Path(tmp), Path(target)
-    try:
+    with output_dir(comm, out_dir, "ehd3d run", code=2) as out:
+        tmp, target = out.tmp, out.target
         info = _solve(scene, scene_path, level, ov, design, est_mb, tmp, comm, log, times, t_start)
         converged = info["converged"]
         if rank == 0:
             _atomic_text(tmp / "run.json", json.dumps(info, indent=1, default=float) + "\n")
-        if converged or not had_previous:
-            on_root(comm, lambda: box["out"].commit())
+        if converged or not out.previous:
+            out.commit()
         if converged:
             log(f"ehd3d: converged in {info['wall_time_s']:.1f} s; wrote {target}")
-        elif had_previous:
+        elif out.previous:
             log(f"ehd3d: FAILED in {info['wall_time_s']:.1f} s; the previous result in {target} is left as it was")
         else:
             log(f"ehd3d: FAILED in {info['wall_time_s']:.1f} s; the failed run's record is {target / 'run.json'}")
         return info
-    finally:
-        if rank == 0 and "out" in box:
-            box["out"].__exit__(None, None, None)
-
-
-def _has_previous(target: Path) -> bool:
-    return target.is_dir() and any(p.name != ".ehd-output" for p in target.iterdir())
 
 
 def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, times, t_start):

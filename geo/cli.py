@@ -11,7 +11,8 @@ Writes into DIR:
   timing, the resolved scene, versions and git commit.
 
 Everything is written into a temporary directory beside DIR, which then
-replaces DIR in one rename (``ehd_reduced._io.OutputDir``), so DIR is either
+replaces DIR in one rename (``ehd_reduced._io.OutputDir``, opened on rank 0 by
+:func:`geo.parallel.output_dir`), so DIR is either
 the old or the complete new output; a DIR that this project did not make
 (``--out .``) is refused, never replaced, as is a DIR that another run is
 writing. Exit codes: 0 success; 1 a bad scene, input or output directory
@@ -86,10 +87,8 @@ def write_outputs(geom, out: Path, comm, msh_file: Path | None, png: bool = True
 def cmd_mesh(args) -> int:
     from mpi4py import MPI
 
-    from ehd_reduced._io import OutputDir
-
     from . import build, load, resources
-    from .parallel import RunError, agreed, on_root
+    from .parallel import agreed, output_dir
 
     comm = MPI.COMM_WORLD
 
@@ -99,28 +98,17 @@ def cmd_mesh(args) -> int:
         return scene
 
     scene = agreed(comm, prepare, code=1)
-    box = {}
-
-    def _open():
-        box["out"] = OutputDir(args.out, tool="geo mesh").__enter__()
-        return str(box["out"].tmp), str(box["out"].target)
-
-    tmp, out = on_root(comm, _open, code=1)
-    tmp, out = Path(tmp), Path(out)
-    try:
+    with output_dir(comm, args.out, "geo mesh", code=1) as out:
+        tmp = out.tmp
         t0 = time.perf_counter()
         geom = build(scene, level=args.level, comm=comm, msh_path=tmp / "mesh.msh")
         write_outputs(geom, tmp, comm, tmp / "mesh.msh", png=not args.no_png)
-        comm.barrier()
-        on_root(comm, lambda: box["out"].commit())
+        out.commit()
         if comm.rank == 0:
             i = geom.info
-            print(f"{out}: {i['cells']['fluid']} fluid + {i['cells']['solid']} solid {i['cell_type']} cells, "
+            print(f"{out.target}: {i['cells']['fluid']} fluid + {i['cells']['solid']} solid {i['cell_type']} cells, "
                   f"min scaled Jacobian {i['min_scaled_jacobian']['overall']:.3f}, thin spots clamped "
                   f"{i['clamped']['count']}, {time.perf_counter() - t0:.2f} s")
-    finally:
-        if comm.rank == 0 and "out" in box:
-            box["out"].__exit__(None, None, None)
     return 0
 
 

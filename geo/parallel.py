@@ -10,6 +10,10 @@ next collective call for ever. Two tools prevent that:
   step that only rank 0 performs (file system work), broadcasting its result.
   Use them for the checks that come before the collective work (inputs,
   output directory, design) and for rank-0 output.
+* :func:`output_dir` is the output directory of a run under MPI: a context
+  manager that every rank enters; rank 0 owns the
+  :class:`ehd_reduced._io.OutputDir` (lock, build directory, swap), every
+  rank gets its paths, and a refusal is a RunError on every rank.
 * :func:`main` wraps a command-line entry point: a :class:`RunError` (agreed
   on every rank) prints ``error: ...`` once, from rank 0, and returns its
   exit code; any other exception, which may have happened on this rank
@@ -18,10 +22,12 @@ next collective call for ever. Two tools prevent that:
 """
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 import threading
 import traceback
+from pathlib import Path
 
 
 class RunError(Exception):
@@ -77,6 +83,53 @@ def on_root(comm, fn, *args, code=1, catch=(ValueError, OSError, RunError), **kw
     if msg[0] == "error":
         raise RunError(msg[1][1], msg[1][0])
     return msg[1]
+
+
+class SharedOutput:
+    """What every rank of :func:`output_dir` holds: ``tmp`` (write there), ``target``,
+    ``previous`` (whether the target held an earlier output when it was opened) and the
+    collective :meth:`commit`."""
+
+    def __init__(self, comm, tmp, target, previous, owner=None):
+        self.comm, self.tmp, self.target, self.previous = comm, Path(tmp), Path(target), previous
+        self._owner = owner  # the OutputDir, on rank 0
+
+    def commit(self, code=1):
+        """Swap the build directory in (collective: every rank has finished writing first);
+        RunError on every rank if it fails."""
+        self.comm.barrier()
+        on_root(self.comm, lambda: str(self._owner.commit()), code=code)
+        return self.target
+
+
+def _holds_output(target: Path) -> bool:
+    return target.is_dir() and any(p.name != ".ehd-output" for p in target.iterdir())
+
+
+@contextlib.contextmanager
+def output_dir(comm, target, tool: str, *, code=1):
+    """``with output_dir(comm, target, tool) as out:`` on every rank: rank 0 opens an
+    :class:`ehd_reduced._io.OutputDir` (refusing a directory this project did not make
+    or one another run is writing: RunError(message, code) on every rank); every rank
+    writes into ``out.tmp`` and calls ``out.commit()`` together to swap it in; leaving
+    the block without a commit (an exception, or a run that chose not to commit) deletes
+    the build directory and leaves the target as it was."""
+    from ehd_reduced._io import OutputDir
+
+    comm = comm or _world()
+    box = {}
+
+    def _open():
+        od = box["out"] = OutputDir(target, tool=tool).__enter__()
+        return str(od.tmp), str(od.target), _holds_output(od.target)
+
+    tmp, tgt, previous = on_root(comm, _open, code=code)
+    try:
+        yield SharedOutput(comm, tmp, tgt, previous, box.get("out"))
+        comm.barrier()  # a normal exit: every rank has stopped writing before rank 0 tidies up
+    finally:
+        if "out" in box:
+            box["out"].__exit__(None, None, None)
 
 
 def main(fn, prog: str, comm=None) -> int:

@@ -198,3 +198,43 @@ def test_sigterm_leaves_the_previous_result_and_no_temporary(previous, tmp_path)
     assert p.returncode == 143 and "nothing of this run was kept" in err
     assert _snapshot(out) == previous[1]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]
+
+
+@pytest.mark.mpi
+def test_output_dir_is_one_directory_for_every_rank(tmp_path):
+    """geo.parallel.output_dir (used by geo mesh and ehd3d run), on every rank: the same
+    build directory beside the target, swapped in whole by a collective commit; leaving
+    without a commit keeps the target as it was; a refused target (a user's directory)
+    is a RunError with the caller's code on every rank, and nothing is made beside it."""
+    from mpi4py import MPI
+
+    from geo.parallel import RunError, output_dir
+    comm = MPI.COMM_WORLD
+    base = Path(comm.bcast(str(tmp_path), root=0))
+    target = base / "out"
+    with output_dir(comm, target, "test") as out:
+        assert comm.allgather(str(out.tmp)) == [str(out.tmp)] * comm.size
+        assert out.tmp.parent == base and out.tmp.name.startswith(".ehd-new-") and not out.previous
+        (out.tmp / f"rank{comm.rank}.txt").write_text(str(comm.rank))
+        assert out.commit() == target
+    comm.barrier()
+    assert sorted(p.name for p in target.iterdir()) == [".ehd-output"] + [f"rank{r}.txt" for r in range(comm.size)]
+    with output_dir(comm, target, "test") as out:  # no commit: the earlier output stays
+        assert out.previous
+        (out.tmp / "new.txt").write_text("x")
+    comm.barrier()
+    assert not (target / "new.txt").exists() and (target / "rank0.txt").exists()
+    assert sorted(p.name for p in base.iterdir()) == ["out"]  # no build directory, no lock left
+    user = base / "mine"
+    comm.barrier()  # every rank has looked before rank 0 makes the user's directory
+    if comm.rank == 0:
+        user.mkdir()
+        (user / "notes.txt").write_text("keep")
+    comm.barrier()
+    with pytest.raises(RunError) as exc:
+        with output_dir(comm, user, "test", code=7):
+            pytest.fail("entered a user's directory")
+    assert exc.value.code == 7 and "mine" in str(exc.value)
+    comm.barrier()
+    assert sorted(p.name for p in base.iterdir()) == ["mine", "out"]
+    assert [p.name for p in user.iterdir()] == ["notes.txt"]
