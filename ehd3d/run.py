@@ -180,7 +180,9 @@ def _reduced_for(scene, design, nu=None, flow_factor=None):
 def prepare(scene_path, level=None, overrides=None, ranks=1, memory_limit_gb=None):
     """Everything a run checks before it builds anything: the scene, the level, the
     overrides, the memory estimate and the reduced design. ValueError (naming the
-    file, key or option) if any is wrong. Returns (scene, level, overrides, design, estimate MB)."""
+    file, key or option) if any is wrong. Returns (scene, level, overrides, design, estimate MB,
+    layer solver): the layer solver with "auto" resolved here, once, by the same memory limit
+    as the estimate's check (``memory_limit_gb``, EHD_MEMORY_LIMIT_GB or 90 % of the machine)."""
     import geo
     from geo import resources
     from geo.scene import LEVELS
@@ -189,12 +191,13 @@ def prepare(scene_path, level=None, overrides=None, ranks=1, memory_limit_gb=Non
     if level not in LEVELS:
         raise ValueError(f"--level must be one of {', '.join(LEVELS)}; got {level!r}")
     est = resources.check(scene, level, ranks=ranks, what="solve", limit_gb=memory_limit_gb)
+    layer_solver = resources.layer_solver_for(scene, level, limit_gb=memory_limit_gb)
     try:
         design = scene.design()
     except ValueError as exc:
         msg = str(exc)
         raise ValueError(msg if msg.startswith(str(scene.source)) else f"{scene.source}: [case]: {msg}") from None
-    return scene, level, ov, design, est
+    return scene, level, ov, design, est, layer_solver
 
 
 def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit_gb=None):
@@ -224,12 +227,12 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit
     t_start = time.perf_counter()
     times = {}
     t0 = time.perf_counter()
-    scene, level, ov, design, est_mb = agreed(comm, prepare, scene_path, level, overrides, comm.size,
-                                               memory_limit_gb, code=2)
+    scene, level, ov, design, est_mb, layer_solver = agreed(comm, prepare, scene_path, level, overrides,
+                                                             comm.size, memory_limit_gb, code=2)
     times["reduced_design_s"] = time.perf_counter() - t0
     with output_dir(comm, out_dir, "ehd3d run", code=2) as out:
         tmp, target = out.tmp, out.target
-        info = _solve(scene, scene_path, level, ov, design, est_mb, tmp, comm, log, times, t_start)
+        info = _solve(scene, scene_path, level, ov, design, est_mb, layer_solver, tmp, comm, log, times, t_start)
         converged = info["converged"]
         if rank == 0:
             _atomic_text(tmp / "run.json", json.dumps(info, indent=1, default=float) + "\n")
@@ -244,7 +247,7 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit
         return info
 
 
-def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, times, t_start):
+def _solve(scene, scene_path, level, ov, design, est_mb, layer_solver, out: Path, comm, log, times, t_start):
     """Mesh, set up and solve; write the result files into ``out``; the run.json dict."""
     from mpi4py import MPI
 
@@ -257,9 +260,8 @@ def _solve(scene, scene_path, level, ov, design, est_mb, out: Path, comm, log, t
     times["mesh_s"] = time.perf_counter() - t0
     if abs(geom.length_scale - units.MM) > 1e-15:
         raise RuntimeError(f"ehd3d works in mm; the mesh's unit is {geom.unit!r}")
-    from geo.resources import layer_solver_for
     phys = physics_of(scene)
-    phys.layer_solver = layer_solver_for(scene, level)  # "auto" resolved by the level's size
+    phys.layer_solver = layer_solver  # "auto" resolved in prepare(), with the run's memory limit
     if ov.get("nu") is not None:
         phys.nu = float(ov["nu"])
     if ov.get("flow_factor") is not None:
