@@ -36,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "memory, or EHD_MEMORY_LIMIT_GB)")
     sub.add_parser("bench", help="cost and error per mesh level (see ehd3d.bench)", add_help=False)
     sub.add_parser("validate", help="the appendix scenes at several levels against the reduced model", add_help=False)
+    sub.add_parser("layer-map", help="where the Winkler and extended layer models hold (see ehd3d.layer_map)",
+                   add_help=False)
     return ap
 
 
@@ -56,6 +58,9 @@ def main(argv=None) -> int:
     if argv and argv[0] == "validate":
         from .validate import main as validate_main
         return validate_main(argv[1:])
+    if argv and argv[0] == "layer-map":
+        from .layer_map import main as map_main
+        return map_main(argv[1:])
     if argv and argv[0] == "bench":
         from .bench import main as bench_main
         return bench_main(argv[1:])

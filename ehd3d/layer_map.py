@@ -1,0 +1,182 @@
+"""``python3 -m ehd3d layer-map``: where each reduced layer model can be trusted.
+
+Runs the 2D and 3D references over the two numbers that decide it and compares the paper's
+Winkler layer and the extended layer (ehd_reduced.extended) with them:
+
+* 2D, fine level: the fig3b and fig6a designs (Table I; beta/kappa = 0.29 and 0.90) with the
+  layer's Poisson ratio nu from 0.3 to 0.499 (``--nu``): the thickness-compressibility number
+  Pi = (beta / kappa)^2 / (1 - 2 nu) from 0.2 to 400;
+* 3D, medium level, Reynolds-film fluid (``--fluid-model lubrication``, within 0.2 % of
+  Navier-Stokes on these scenes): the fig3b design with Table I and Table II, half-widths
+  W / L = 1, 0.3, 0.1, 0.03, free and clamped layer sides: the section's thickness over its
+  half-width, Delta_max / W from 0.06 to 2.
+
+Each point's error is max |gap - reference| / max reference gap on the midplane. Writes
+OUT/map.csv, OUT/map.png (the map) and OUT/runs/ (the reference runs; ``--reuse`` keeps
+converged ones). About 5 minutes on 2 cores.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+NU_2D = (0.3, 0.4, 0.46, 0.49, 0.499)
+CASES_2D = ("fig3b-table1-2d", "fig6a-table1-2d")
+WIDTHS = (1.0, 0.3, 0.1, 0.03)
+Z_GRADING = {1.0: 1000.0, 0.3: 100.0, 0.1: 30.0, 0.03: 10.0}  # as the scenes grade toward the side walls
+BASES_3D = ("fig3b-table1-wL", "fig3b-table2-wL")
+SIDES = ("free", "clamped")
+
+
+def extended_for(scene, nu=None, ends=None, sides=None):
+    """The extended model's midplane gap for a scene (its design, material and boundary
+    conditions, with the run's nu, layer ends and sides overrides): an ExtendedResult."""
+    from ehd_reduced.extended import solve_extended
+    d = scene.design()
+    sysm = scene.system
+    nu2 = sysm.nu if nu is None else float(nu)
+
+    def confined(n):
+        return (1 - n) / ((1 + n) * (1 - 2 * n))
+    phi0 = d.phi0 * confined(sysm.nu) / confined(nu2)
+    width = math.inf if scene.dimension == 2 else scene.W / scene.L
+    return solve_extended(d.xi_at, d.b_over_H_at, gamma=d.gamma, kappa=d.kappa, phi0=phi0, p0_bar=d.p0_bar,
+                          beta=d.beta, nu=nu2, ends=ends or scene.boundary.layer_ends, width=width,
+                          sides=(sides or scene.boundary.layer_sides) if scene.dimension == 3 else None,
+                          x=d.x, estimate=False)
+
+
+def _variant(base: Path, width: float, dest: Path) -> Path:
+    """The base scene with another half-width (and the side-wall grading for it)."""
+    text = base.read_text()
+    text = re.sub(r"(?m)^width\s*=.*$", f"width = {width!r}  # W / L (layer-map variant of {base.name})", text)
+    text = re.sub(r"(?m)^z_grading\s*=.*$", f"z_grading = {Z_GRADING[width]!r}", text)
+    dest.write_text(text)
+    return dest
+
+
+def points(work: Path):
+    """(name, scene path, level, extra options, overrides dict) of every map point."""
+    out = []
+    for case in CASES_2D:
+        for nu in NU_2D:
+            out.append((f"{case}-nu{nu}", ROOT / "scenes" / f"{case}.toml", "fine", ["--nu", str(nu)], dict(nu=nu)))
+    scenes = work / "scenes"
+    scenes.mkdir(parents=True, exist_ok=True)
+    for base in BASES_3D:
+        for width in WIDTHS:
+            path = _variant(ROOT / "scenes" / f"{base}.toml", width, scenes / f"{base}-w{width}.toml")
+            for sides in SIDES:
+                out.append((f"{base}-w{width}-{sides}", path, "medium",
+                            ["--fluid-model", "lubrication", "--layer-sides", sides], dict(sides=sides)))
+    return out
+
+
+def _errors(run_dir: Path, ext):
+    rows = list(csv.DictReader(open(run_dir / "gap_midplane.csv")))
+    x = np.array([float(r["x"]) for r in rows])
+    ref = np.array([float(r["gap_3d"]) for r in rows])
+    win = np.array([float(r["gap_reduced"]) for r in rows])
+    scale = float(np.abs(ref).max())
+    return float(np.abs(win - ref).max() / scale), float(np.abs(ext.gap_at(x) - ref).max() / scale)
+
+
+def build(work: Path, ranks: int, reuse: bool):
+    from geo.scene import load
+
+    from .validate import launch
+    rows = []
+    for name, path, level, extra, ov in points(work):
+        info = launch(path, level, work / "runs" / name, ranks, extra, tag="layer-map", reuse=reuse)
+        if not info.get("converged"):
+            raise RuntimeError(f"layer-map: the reference run {name} failed: {info.get('error')}")
+        scene = load(path)
+        t0 = time.perf_counter()
+        ext = extended_for(scene, **ov)
+        t_ext = time.perf_counter() - t0
+        win, exe = _errors(work / "runs" / name, ext)
+        d = scene.design()
+        nu = ov.get("nu", scene.system.nu)
+        rows.append(dict(point=name, dimension=scene.dimension, level=level, nu=nu,
+                         width=scene.W / scene.L if scene.dimension == 3 else math.inf,
+                         sides=ov.get("sides", "") if scene.dimension == 3 else "",
+                         beta_over_kappa=d.beta / d.kappa, Pi=(d.beta / d.kappa) ** 2 / (1 - 2 * nu),
+                         delta_over_W=(d.beta / (scene.W / scene.L)) if scene.dimension == 3 else 0.0,
+                         error_winkler=win, error_extended=exe, extended_ms=1e3 * t_ext,
+                         reference_wall_s=info.get("wall_time_s")))
+    return rows
+
+
+def plot(rows, path: Path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    r2 = [r for r in rows if r["dimension"] == 2]
+    for case, mk in zip(CASES_2D, "os"):
+        rr = sorted((r for r in r2 if r["point"].startswith(case)), key=lambda r: r["Pi"])
+        pi = [r["Pi"] for r in rr]
+        a.loglog(pi, [100 * r["error_winkler"] for r in rr], mk + "-", color="C3", label=f"Winkler, {case[:5]}")
+        a.loglog(pi, [100 * r["error_extended"] for r in rr], mk + "-", color="C0", label=f"extended, {case[:5]}")
+    a.set_xlabel(r"$\Pi = (\beta/\kappa)^2 / (1 - 2\nu)$")
+    a.set_ylabel("max |gap - reference| / max gap (%)")
+    a.set_title("2D slit (plane strain), fine level")
+    r3 = [r for r in rows if r["dimension"] == 3]
+    for sides, ls in zip(SIDES, ("-", "--")):
+        for base, mk in zip(BASES_3D, "o^"):
+            rr = sorted((r for r in r3 if r["sides"] == sides and r["point"].startswith(base)),
+                        key=lambda r: r["delta_over_W"])
+            dw = [r["delta_over_W"] for r in rr]
+            nu = rr[0]["nu"] if rr else ""
+            b.loglog(dw, [100 * r["error_winkler"] for r in rr], mk + ls, color="C3",
+                     label=f"Winkler, {sides} sides, nu {nu}")
+            b.loglog(dw, [100 * r["error_extended"] for r in rr], mk + ls, color="C0",
+                     label=f"extended, {sides} sides, nu {nu}")
+    b.set_xlabel(r"$\Delta_{max} / W$ (layer thickness over channel half-width)")
+    b.set_title("3D, fig3b design, medium level, Reynolds film")
+    for ax in (a, b):
+        ax.axhline(1.0, color="k", lw=0.6, ls=":")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python3 -m ehd3d layer-map", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(ROOT / "results" / "layer-map"), help="output directory")
+    ap.add_argument("--ranks", type=int, default=2, help="MPI ranks per reference run, in [1, 256]")
+    ap.add_argument("--reuse", action="store_true", help="keep converged reference runs of an earlier map in OUT/runs")
+    args = ap.parse_args(argv)
+    if not 1 <= args.ranks <= 256:
+        print(f"error: --ranks must lie in [1, 256]; got {args.ranks}", file=sys.stderr)
+        return 2
+    from ehd_reduced._io import OutputDir, OutputError
+    target = Path(args.out).resolve()
+    try:
+        with OutputDir(target, tool="ehd3d layer-map") as od:
+            if args.reuse and (target / "runs").is_dir():
+                import shutil
+                shutil.copytree(target / "runs", od.tmp / "runs", dirs_exist_ok=True)
+            rows = build(od.tmp, args.ranks, args.reuse)
+            keys = list(rows[0])
+            with open(od.tmp / "map.csv", "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=keys)
+                w.writeheader()
+                w.writerows(rows)
+            plot(rows, od.tmp / "map.png")
+            od.commit()
+    except (OutputError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(f"layer-map: wrote {target / 'map.csv'} and {target / 'map.png'}")
+    return 0
