@@ -241,6 +241,10 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     from .errors import InfeasibleTargetError
 
     nu, ends, width, sides = check_layer_args(nu, ends, width, sides)
+    dq, dh, de = default_mesh(ends)
+    degree = dq if degree is None else degree
+    h_max = dh if h_max is None else h_max
+    end_fraction = de if end_fraction is None else end_fraction
     tol = v.in_range("tol", tol, 0.0, 1.0, lo_open=True)
     if not (isinstance(max_iter, int) and 1 <= max_iter <= 1000):
         raise ValueError(f"max_iter must be an integer in [1, 1000]; got {max_iter!r}")

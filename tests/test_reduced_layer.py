@@ -207,3 +207,42 @@ def test_bad_arguments_name_the_parameter(kw, match):
     args.update(kw)
     with pytest.raises(ValueError, match=match):
         solve_extended(1.0, 0.0, **args)
+
+
+@pytest.mark.parametrize("case,system,width,sides", [("fig3b", "table2", math.inf, None),
+                                                     ("fig3b", "table1", 0.1, "free")])
+def test_extended_inverse_b_round_trip(case, system, width, sides):
+    """The extended design's layer, solved afresh by the extended forward model on a finer layer
+    mesh, gives the target within the design's tolerance (plus that mesh's change); and it is
+    not the Winkler design (which misses by more)."""
+    from ehd_reduced.extended import inverse_b_extended
+    c = cases.run(case, system)
+    sysm = params.TABLE1 if system == "table1" else params.TABLE2
+    start_beta = 0.02
+    kw = dict(gamma=c.gamma, kappa=c.kappa, phi0=c.phi0 * start_beta / c.beta, beta=start_beta, nu=sysm.nu,
+              width=width, sides=sides)
+    d = inverse_b_extended(c.gap_target, 0.0, x=c.x, **kw)
+    scale = np.abs(d.gap_target).max()
+    assert d.target_error <= d.tol * scale
+    fwd = solve_extended(d.xi_at, 0.0, gamma=d.gamma, kappa=d.kappa, phi0=d.phi0, p0_bar=d.p0_bar, beta=d.beta,
+                         nu=sysm.nu, width=width, sides=sides, x=c.x, degree=8, h_max=0.05, end_fraction=0.05)
+    assert np.abs(fwd.gap - d.gap_target).max() <= (d.tol + 2e-3) * scale
+    wink = solve_extended(c.xi_at, 0.0, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar, beta=c.beta,
+                          nu=sysm.nu, width=width, sides=sides, x=c.x, estimate=False)
+    assert np.abs(wink.gap - d.gap_target).max() > 2 * d.tol * scale
+    assert d.regularisation[0].startswith("extended layer")
+
+
+def test_extended_inverse_b_refuses_what_the_layer_cannot_make():
+    """A step in the target narrower than the layer is thick: the layer smooths it away, so the
+    thickness correction cannot meet it and the design raises, saying where and by how much."""
+    from ehd_reduced import InfeasibleTargetError
+    from ehd_reduced.extended import inverse_b_extended
+    c = cases.run("fig3b", "table2")
+
+    def target(x):
+        return 2.0 - 0.95 * np.tanh(np.asarray(x) / 0.02)  # a front 0.02 x_c wide, the layer ~0.3 thick
+    with pytest.raises(InfeasibleTargetError, match="missed by the extended-layer design") as err:
+        inverse_b_extended(target, 0.0, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0 * 0.02 / c.beta, beta=0.02,
+                           nu=0.49, tol=1e-3, max_iter=6)
+    assert abs(err.value.x) < 1.0 and err.value.miss > 1e-3
