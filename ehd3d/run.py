@@ -31,7 +31,9 @@ import resource
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from ehd_reduced._io import atomic_path, save_figure, write_text
@@ -70,25 +72,136 @@ def _csv(path: Path, header, cols):
     _atomic_text(path, "\n".join(lines) + "\n")
 
 
-def physics_of(scene):
-    """ehd3d.problem.Physics (mm, Pa, s) from a geo scene (SI)."""
-    from .problem import Physics
-    H = units.length(scene.H)
-    L = units.length(scene.L)
-    W = None if scene.W is None else units.length(scene.W)
-    if scene.dimension == 2:
-        flux = units.flow_per_width(scene.Q)
-    else:
-        span = W if scene.symmetry else 2 * W
-        flux = units.flow_per_width(scene.Q) * span
-    slip = None
-    if scene.has_slip:
-        slip = lambda x_mm: scene.b_over_H(np.asarray(x_mm) * units.MM) * H
-    b = scene.boundary
-    return Physics(L=L, H=H, mu=scene.mu, rho=scene.rho, E=scene.E, nu=scene.nu, p0=scene.p0, flux=flux, W=W,
-                   symmetric=bool(scene.symmetry) if scene.dimension == 3 else False, slip=slip,
-                   inertia=scene.fluid.inertia, fluid_model=scene.fluid.model, layer_ends=b.layer_ends,
-                   layer_sides=b.layer_sides or "free", layer_rtol=scene.solver.layer_rtol)
+@dataclass(frozen=True)
+class RunConfig:
+    """One run's settings: the scene with the command-line overrides, resolved once (in
+    :func:`prepare`, before anything is built) and frozen. The ehd3d physics
+    (:meth:`physics`) and the reduced model on the same layer, slip, material and flow
+    (:meth:`reduced_inputs`, :meth:`reduced`) are both derived from it; run.json records it
+    (``config``, :meth:`to_dict`). Units: SI, except where a name says otherwise."""
+
+    scene: Any = field(repr=False, compare=False)  # the geo Scene, [output]/[mesh]/[fluid]/[solver] overrides applied
+    design: Any = field(repr=False, compare=False)  # the scene's inverse-B design (ehd_reduced)
+    scene_file: str
+    level: str
+    dimension: int
+    symmetric: bool  # a half domain z >= 0 (3D)
+    L: float  # half length (m)
+    H: float  # channel height (m)
+    W: float | None  # half width (m), 3D
+    E: float
+    nu: float  # the layer's (the scene's, or --nu)
+    mu: float
+    rho: float
+    p0_Pa: float  # outlet pressure, held when the flow changes
+    Q: float  # flow rate per unit width (m^2/s): the design's times flow_factor
+    flow_factor: float | None
+    bottom: str  # "navier-slip" | "no-slip"
+    layer_ends: str
+    layer_sides: str | None  # 3D
+    fluid_model: str
+    inertia: bool
+    formulation: str
+    layer_solver: str  # "direct" | "iterative": the scene's or --layer-solver, "auto" resolved
+    layer_solver_setting: str  # as asked ("auto", "direct", "iterative")
+    layer_rtol: float
+    coupling: str
+    tolerance: float
+    max_iterations: int
+    flow_steps: int
+    thin_floor: float
+    fields: bool
+    png: bool
+    spanwise: bool
+    memory_limit_gb: float | None
+    memory_estimate_mb: float
+    overrides: tuple  # (option, value) pairs, as given (validated)
+    # the reduced model's inputs on the same layer (xi and b of the design)
+    gamma: float
+    kappa: float
+    beta: float
+    phi0: float  # the design's phi0 rescaled by nu and the flow factor (the layer's compliance, the flow)
+    p0_bar: float  # the design's p0_bar over the flow factor (p0* held)
+    pressure_scale_Pa: float
+
+    @classmethod
+    def resolve(cls, scene, design, *, scene_file, level, overrides, layer_solver, memory_limit_gb=None,
+                memory_estimate_mb=float("nan")):
+        """The configuration of ``scene`` (overrides already applied by _apply_overrides to its
+        sections) with the physical overrides ``overrides`` (nu, flow_factor, layer_ends,
+        layer_sides) and the resolved ``layer_solver``."""
+        ov = dict(overrides or {})
+        nu = scene.nu if ov.get("nu") is None else float(ov["nu"])
+        ff = None if ov.get("flow_factor") is None else float(ov["flow_factor"])
+        phi0, p0_bar, pscale = _reduced_scales(scene, design, ov.get("nu"), ff)
+        b, sv = scene.boundary, scene.solver
+        return cls(scene=scene, design=design, scene_file=str(scene_file), level=level, dimension=scene.dimension,
+                   symmetric=bool(scene.symmetry) if scene.dimension == 3 else False, L=scene.L, H=scene.H,
+                   W=scene.W, E=scene.E, nu=nu, mu=scene.mu, rho=scene.rho, p0_Pa=scene.p0,
+                   Q=scene.Q * (1.0 if ff is None else ff), flow_factor=ff,
+                   bottom="navier-slip" if scene.has_slip else "no-slip",
+                   layer_ends=ov.get("layer_ends") or b.layer_ends,
+                   layer_sides=(ov.get("layer_sides") or b.layer_sides or "free") if scene.dimension == 3 else None,
+                   fluid_model=scene.fluid.model, inertia=scene.fluid.inertia, formulation="mixed",
+                   layer_solver=layer_solver, layer_solver_setting=sv.layer_solver, layer_rtol=sv.layer_rtol,
+                   coupling=sv.coupling, tolerance=sv.tolerance, max_iterations=sv.max_iterations,
+                   flow_steps=sv.flow_steps, thin_floor=scene.mesh.thin_floor, fields=scene.output.fields,
+                   png=scene.output.png, spanwise=bool(scene.output.spanwise) if scene.dimension == 3 else False,
+                   memory_limit_gb=memory_limit_gb, memory_estimate_mb=memory_estimate_mb,
+                   overrides=tuple(ov.items()), gamma=design.gamma, kappa=design.kappa, beta=scene.beta,
+                   phi0=phi0, p0_bar=p0_bar, pressure_scale_Pa=pscale)
+
+    def physics(self):
+        """ehd3d.problem.Physics (mm, Pa, s): a new one each call (the continuation changes
+        its flux)."""
+        from .problem import Physics
+        scene = self.scene
+        H = units.length(scene.H)
+        L = units.length(scene.L)
+        W = None if scene.W is None else units.length(scene.W)
+        if scene.dimension == 2:
+            flux = units.flow_per_width(scene.Q)
+        else:
+            span = W if scene.symmetry else 2 * W
+            flux = units.flow_per_width(scene.Q) * span
+        if self.flow_factor is not None:
+            flux *= self.flow_factor
+        slip = None
+        if scene.has_slip:
+            slip = lambda x_mm: scene.b_over_H(np.asarray(x_mm) * units.MM) * H
+        return Physics(L=L, H=H, mu=self.mu, rho=self.rho, E=self.E, nu=self.nu, p0=self.p0_Pa, flux=flux, W=W,
+                       symmetric=self.symmetric, slip=slip, inertia=self.inertia, fluid_model=self.fluid_model,
+                       layer_ends=self.layer_ends, layer_sides=self.layer_sides or "free",
+                       formulation=self.formulation, layer_solver=self.layer_solver, layer_rtol=self.layer_rtol)
+
+    @property
+    def reduced_changed(self) -> bool:
+        """Whether the run's material or flow differ from the design's (then the reduced model
+        is solved again on the design's layer)."""
+        return dict(self.overrides).get("nu") is not None or self.flow_factor is not None
+
+    def reduced_inputs(self) -> dict:
+        """Keyword arguments of ``ehd_reduced.solve`` for the run's reduced model: the design's
+        layer xi and slip b/H, its gamma and kappa, the run's phi0 and p0_bar."""
+        d = self.design
+        return dict(xi=d.xi_at, b_over_H=d.b_over_H_at, gamma=self.gamma, kappa=self.kappa, phi0=self.phi0,
+                    p0_bar=self.p0_bar, x=d.x)
+
+    def reduced(self):
+        """(ehd_reduced ForwardResult, pressure scale in Pa) of the run's reduced model: the
+        design's own solution when the material and flow are the design's."""
+        if not self.reduced_changed:
+            return self.design.forward, self.pressure_scale_Pa
+        import ehd_reduced as er
+        kw = self.reduced_inputs()
+        return er.solve(kw.pop("xi"), kw.pop("b_over_H"), **kw), self.pressure_scale_Pa
+
+    def to_dict(self) -> dict:
+        """The JSON-able record (every field but the scene and design objects, which run.json
+        holds as ``scene``, ``phi0``, ``p0_bar``)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("scene", "design")}
+        out["overrides"] = dict(self.overrides)
+        return out
 
 
 OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor", "layer_ends", "layer_sides", "fluid_model",
@@ -149,17 +262,19 @@ def _apply_overrides(scene, overrides):
     return scene, o
 
 
-def _reduced_for(scene, design, nu=None, flow_factor=None):
-    """The reduced model on the design's layer and slip, with the run's material and flow.
+def _reduced_scales(scene, design, nu=None, flow_factor=None):
+    """The reduced model's (phi0, p0_bar, pressure scale in Pa) on the design's layer and slip,
+    with the run's material and flow.
 
     A different nu changes lambda + 2G and so phi0; a flow rate q Q changes phi0 by q
-    and, with p0* held, p0_bar by 1/q. Returns (ForwardResult, pressure scale in Pa).
-    At nu = 1/2, lambda + 2G is infinite and phi0 = 0: the reduced model's limit is the
-    rigid channel (ehd_reduced.System refuses nu = 1/2, and solve() phi0 = 0, so phi0 is
-    computed here and the rigid channel solved with phi0 = 1e-30 gamma: a deflection
-    30 orders below the gap, zero in double precision)."""
-    import ehd_reduced as er
+    and, with p0* held, p0_bar by 1/q. At nu = 1/2, lambda + 2G is infinite and phi0 = 0:
+    the reduced model's limit is the rigid channel (ehd_reduced.System refuses nu = 1/2,
+    and solve() phi0 = 0, so phi0 is computed here and the rigid channel solved with
+    phi0 = 1e-30 gamma: a deflection 30 orders below the gap, zero in double precision).
+    With the design's material and flow: the design's own phi0, p0_bar and scale."""
     sysm = scene.system
+    if nu is None and flow_factor is None:
+        return design.phi0, design.p0_bar, sysm.pressure_scale
     q = 1.0 if flow_factor is None else float(flow_factor)
     nu2 = sysm.nu if nu is None else float(nu)
     sys2 = sysm.with_(Q=sysm.Q * q)  # the pressure scale does not depend on nu
@@ -169,20 +284,16 @@ def _reduced_for(scene, design, nu=None, flow_factor=None):
 
     phi0 = design.phi0 * (confined_modulus(sysm.nu) / confined_modulus(nu2)) * q
     p0_bar = design.p0_bar / q
-    if nu is None and flow_factor is None:
-        return design.forward, sysm.pressure_scale
     phi0 = max(phi0, 1e-30 * design.gamma)
-    red = er.solve(design.xi_at, design.b_over_H_at, gamma=design.gamma, kappa=design.kappa, phi0=phi0,
-                   p0_bar=p0_bar, x=design.x)
-    return red, sys2.pressure_scale
+    return phi0, p0_bar, sys2.pressure_scale
 
 
-def prepare(scene_path, level=None, overrides=None, ranks=1, memory_limit_gb=None):
+def prepare(scene_path, level=None, overrides=None, ranks=1, memory_limit_gb=None) -> RunConfig:
     """Everything a run checks before it builds anything: the scene, the level, the
     overrides, the memory estimate and the reduced design. ValueError (naming the
-    file, key or option) if any is wrong. Returns (scene, level, overrides, design, estimate MB,
-    layer solver): the layer solver with "auto" resolved here, once, by the same memory limit
-    as the estimate's check (``memory_limit_gb``, EHD_MEMORY_LIMIT_GB or 90 % of the machine)."""
+    file, key or option) if any is wrong. Returns the run's :class:`RunConfig`, with the
+    layer solver's "auto" resolved here, once, by the same memory limit as the estimate's
+    check (``memory_limit_gb``, EHD_MEMORY_LIMIT_GB or 90 % of the machine)."""
     import geo
     from geo import resources
     from geo.scene import LEVELS
@@ -197,7 +308,8 @@ def prepare(scene_path, level=None, overrides=None, ranks=1, memory_limit_gb=Non
     except ValueError as exc:
         msg = str(exc)
         raise ValueError(msg if msg.startswith(str(scene.source)) else f"{scene.source}: [case]: {msg}") from None
-    return scene, level, ov, design, est, layer_solver
+    return RunConfig.resolve(scene, design, scene_file=scene_path, level=level, overrides=ov,
+                             layer_solver=layer_solver, memory_limit_gb=memory_limit_gb, memory_estimate_mb=est)
 
 
 def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit_gb=None):
@@ -227,12 +339,11 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit
     t_start = time.perf_counter()
     times = {}
     t0 = time.perf_counter()
-    scene, level, ov, design, est_mb, layer_solver = agreed(comm, prepare, scene_path, level, overrides,
-                                                             comm.size, memory_limit_gb, code=2)
+    config = agreed(comm, prepare, scene_path, level, overrides, comm.size, memory_limit_gb, code=2)
     times["reduced_design_s"] = time.perf_counter() - t0
     with output_dir(comm, out_dir, "ehd3d run", code=2) as out:
         tmp, target = out.tmp, out.target
-        info = _solve(scene, scene_path, level, ov, design, est_mb, layer_solver, tmp, comm, log, times, t_start)
+        info = _solve(config, tmp, comm, log, times, t_start)
         converged = info["converged"]
         if rank == 0:
             _atomic_text(tmp / "run.json", json.dumps(info, indent=1, default=float) + "\n")
@@ -247,8 +358,9 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit
         return info
 
 
-def _solve(scene, scene_path, level, ov, design, est_mb, layer_solver, out: Path, comm, log, times, t_start):
+def _solve(config: RunConfig, out: Path, comm, log, times, t_start):
     """Mesh, set up and solve; write the result files into ``out``; the run.json dict."""
+    scene, level, design, est_mb = config.scene, config.level, config.design, config.memory_estimate_mb
     from mpi4py import MPI
 
     import geo
@@ -260,16 +372,8 @@ def _solve(scene, scene_path, level, ov, design, est_mb, layer_solver, out: Path
     times["mesh_s"] = time.perf_counter() - t0
     if abs(geom.length_scale - units.MM) > 1e-15:
         raise RuntimeError(f"ehd3d works in mm; the mesh's unit is {geom.unit!r}")
-    phys = physics_of(scene)
-    phys.layer_solver = layer_solver  # "auto" resolved in prepare(), with the run's memory limit
-    if ov.get("nu") is not None:
-        phys.nu = float(ov["nu"])
-    if ov.get("flow_factor") is not None:
-        phys.flux *= float(ov["flow_factor"])
-    for key in ("layer_ends", "layer_sides"):
-        if ov.get(key) is not None:
-            setattr(phys, key, ov[key])
-    log(f"ehd3d: {Path(scene_path).name} level {level}: {scene.dimension}D, ranks {comm.size}, "
+    phys = config.physics()
+    log(f"ehd3d: {Path(config.scene_file).name} level {level}: {scene.dimension}D, ranks {comm.size}, "
         f"p0 = {phys.p0:.6g} Pa, flux = {phys.flux:.6g} mm^{scene.dimension}/s, "
         f"fluid {phys.fluid_model}, layer solver {phys.layer_solver}, memory estimate {est_mb / 1024:.2g} GB")
     t0 = time.perf_counter()
@@ -279,7 +383,7 @@ def _solve(scene, scene_path, level, ov, design, est_mb, layer_solver, out: Path
     log(f"ehd3d: dofs fluid {pb.fluid.dofs}, solid {pb.solid.dofs}; interface points {pb.x_if.shape[0]}")
     # start from the reduced model (same xi, b, p0_bar)
     t0 = time.perf_counter()
-    red, pscale = _reduced_for(scene, design, ov.get("nu"), ov.get("flow_factor"))
+    red, pscale = config.reduced()
     times["reduced_solve_s"] = red.wall_time_s
     kL = scene.kappa * phys.L
     xr = pb.x_if[:, 0] / kL
@@ -307,7 +411,7 @@ def _solve(scene, scene_path, level, ov, design, est_mb, layer_solver, out: Path
             error = f"{error}; {msg}"
         strain["message"] = msg
         log(f"ehd3d: WARNING: {msg}")
-    info = dict(scene=scene.to_dict(), scene_file=str(scene_path), level=level, versions=_versions(),
+    info = dict(scene=scene.to_dict(), scene_file=config.scene_file, level=level, versions=_versions(),
                 git_commit=_git_commit(), ranks=comm.size,
                 dofs=dict(fluid=pb.fluid.dofs, solid=pb.solid.dofs),
                 cells=geom.info.get("cells"), unit="mm (solver), SI in this file unless stated",
@@ -324,8 +428,8 @@ def _solve(scene, scene_path, level, ov, design, est_mb, layer_solver, out: Path
                 fluid_model=phys.fluid_model, layer_solver=phys.layer_solver,
                 left_out_terms=(pb.fluid.stats or {}).get("estimates"),
                 layer_stats=getattr(pb.solid, "stats", None),
-                fluid_stats=pb.fluid.stats, overrides=ov, material=dict(E=phys.E, nu=phys.nu),
-                memory_estimate_mb=est_mb, converged=error is None, error=error)
+                fluid_stats=pb.fluid.stats, overrides=dict(config.overrides), material=dict(E=phys.E, nu=phys.nu),
+                memory_estimate_mb=est_mb, config=config.to_dict(), converged=error is None, error=error)
     if result is not None:
         info["p_in_Pa"] = result.p_in
         info["pressure_drop_Pa"] = result.p_in - phys.p0

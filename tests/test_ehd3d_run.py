@@ -45,6 +45,10 @@ def test_2d_scene_runs_and_writes_its_outputs(tmp_path):
         for key in ("scene", "versions", "git_commit", "dofs", "cells", "times_s", "wall_time_s", "peak_rss_mb"):
             assert key in saved
         assert saved["versions"]["dolfinx"].startswith("0.9")
+        cfg = saved["config"]  # the resolved configuration the run used
+        assert (cfg["level"], cfg["dimension"], cfg["layer_solver"], cfg["layer_solver_setting"]) == \
+            ("coarse", 2, "direct", "auto")
+        assert cfg["p0_Pa"] == pytest.approx(saved["p0_Pa"], rel=1e-15) and cfg["overrides"] == {}
         assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".ehd-output"]  # no temporary left
         assert sorted(p.name for p in out.parent.iterdir()) == ["fig3b-2d"]
 
@@ -72,3 +76,37 @@ def test_an_invalid_scene_fails_before_meshing(tmp_path):
     assert r.returncode == 2
     assert "wobble" in r.stderr and "bad.toml" in r.stderr
     assert not (tmp_path / "o" / "run.json").exists()
+
+
+def test_a_scene_and_its_overrides_resolve_into_one_frozen_configuration():
+    """ehd3d.run.prepare: the scene plus options -> one frozen RunConfig, from which both the
+    3D physics and the reduced model's inputs come, consistently: a flow factor q scales the
+    3D flux by q, the reduced phi0 by q and p0_bar by 1/q with the outlet pressure p0* =
+    p0_bar x pressure scale held; a Poisson ratio nu scales phi0 by the confined moduli's
+    ratio (lambda + 2G = E (1 - nu) / ((1 + nu)(1 - 2 nu))) and is the layer's nu."""
+    import dataclasses
+
+    from ehd3d.run import prepare
+    base = prepare(SCENE_2D, "coarse")
+    cfg = prepare(SCENE_2D, "coarse", {"flow_factor": 2.0, "nu": 0.3, "layer_ends": "free", "png": False})
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.nu = 0.4
+    ph0, ph = base.physics(), cfg.physics()
+    assert ph is not cfg.physics()  # a fresh Physics each time (the continuation changes its flux)
+    assert ph.flux == pytest.approx(2.0 * ph0.flux, rel=1e-15) and ph.p0 == ph0.p0
+    assert (ph.nu, ph0.nu, ph.layer_ends, ph0.layer_ends) == (0.3, 0.46, "free", "rollers")
+    assert ph.layer_solver == cfg.layer_solver == "direct"
+    assert not cfg.png and base.png
+    red = cfg.reduced_inputs()
+    confined = lambda n: (1 - n) / ((1 + n) * (1 - 2 * n))
+    assert red["phi0"] == pytest.approx(base.phi0 * 2.0 * confined(0.46) / confined(0.3), rel=1e-14)
+    assert red["p0_bar"] == pytest.approx(base.p0_bar / 2.0, rel=1e-15)
+    for c in (base, cfg):
+        assert c.p0_bar * c.pressure_scale_Pa == pytest.approx(c.p0_Pa, rel=1e-12)
+    assert (base.phi0, base.p0_bar) == (base.design.phi0, base.design.p0_bar)
+    red_solution, pscale = cfg.reduced()
+    assert pscale == cfg.pressure_scale_Pa and red_solution is not cfg.design.forward
+    assert base.reduced()[0] is base.design.forward  # the design's own flow and layer: its own solution
+    d = cfg.to_dict()
+    assert d["overrides"] == {"flow_factor": 2.0, "nu": 0.3, "layer_ends": "free", "png": False}
+    assert "scene" not in d and "design" not in d and d["Q"] == pytest.approx(2.0 * base.Q, rel=1e-15)
