@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from geo.tags import COUPLINGS
+
 
 class IQNILS:
     def __init__(self, omega0=0.5, max_columns=30):
@@ -58,11 +60,11 @@ class Aitken:
 
 
 def accelerator(name: str):
-    if name == "iqn-ils":
-        return IQNILS()
-    if name == "aitken":
-        return Aitken()
-    raise ValueError(f"coupling must be 'iqn-ils' or 'aitken'; got {name!r}")
+    """The accelerator of a coupling scheme of :data:`geo.tags.COUPLINGS`."""
+    schemes = dict(zip(COUPLINGS, (IQNILS, Aitken)))
+    if name not in schemes:
+        raise ValueError(f"coupling must be {' or '.join(map(repr, COUPLINGS))}; got {name!r}")
+    return schemes[name]()
 
 
 # ------------------------------------------------------------------ the coupling loop

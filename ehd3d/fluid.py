@@ -34,6 +34,10 @@ from dolfinx import fem
 from dolfinx.fem.petsc import assemble_matrix, assemble_vector, create_matrix, set_bc
 from petsc4py import PETSc
 
+from geo import tags
+
+from .regions import by_name, facet_tags
+
 NITSCHE_GAMMA = 0.02  # penalty 1/(gamma h) = 50/h for Q2 in the no-slip limit
 
 
@@ -43,35 +47,50 @@ class Fluid:
     Parameters
     ----------
     msh : the fluid (sub)mesh, coordinates in mm.
-    facets : dict of facet arrays from :func:`ehd3d.regions.boundary_facets`.
+    facets : its facet tags, with the ids of :mod:`geo.tags` (inlet, outlet, bottom,
+        interface, fluid_side, fluid_symmetry: :func:`geo.tags.part_facets`), as
+        :func:`ehd3d.regions.transfer` makes them; or a dict of facet arrays by those names.
     mu : viscosity (Pa s); rho : density (kg/m^3), scaled inside.
     p0 : outlet pressure (Pa).
     flux : target flux through the inlet (mm^2/s in 2D, mm^3/s in 3D).
     slip : callable of x (mm) -> slip length b (mm), or None for no slip.
     inertia : keep the convective term.
+    symmetric : a half domain: u_z = 0 on the symmetry plane (3D).
     """
 
     def __init__(self, msh, facets, *, mu, rho, p0, flux, slip=None, inertia=True, symmetric=False,
                  log=print):
-        from .units import density
         self.msh = msh
         self.log = log
         self.comm = msh.comm
-        tdim = msh.topology.dim
-        self.tdim = tdim
-        fdim = tdim - 1
-        gdim = msh.geometry.dim
-        cell = msh.basix_cell()
-        self.W = fem.functionspace(msh, mixed_element([element("Lagrange", cell, 2, shape=(gdim,)),
-                                                       element("Lagrange", cell, 1)]))
+        self.tdim = msh.topology.dim
+        self.fdim = self.tdim - 1
+        self.gdim = msh.geometry.dim
+        self.ft = facets if hasattr(facets, "find") else facet_tags(msh, facets)
+        self.facets = by_name(self.ft, tags.part_facets("fluid", self.tdim, symmetric))
+        self.flux_target = float(flux)
+        self._spaces()
+        self._forms(mu=mu, rho=rho, p0=p0, slip=slip, inertia=inertia)
+        self.bcs = self._boundary_conditions(symmetric)
+        self._solver()
+        self.stats = dict(newton_iterations=0, factorisations=0, assembly_s=0.0, solve_s=0.0)
+
+    # ------------------------------------------------------------ setup
+    def _spaces(self):
+        """Taylor-Hood Q2/Q1; the wall-normal cell size h (DG0, follows the moving mesh)."""
+        cell = self.msh.basix_cell()
+        self.W = fem.functionspace(self.msh, mixed_element([element("Lagrange", cell, 2, shape=(self.gdim,)),
+                                                            element("Lagrange", cell, 1)]))
         self.w = fem.Function(self.W)
+        self.h = fem.Function(fem.functionspace(self.msh, ("DG", 0)))
+        self.update_cell_height()
+
+    def _forms(self, *, mu, rho, p0, slip, inertia):
+        """The residual F(w; p_in), its Jacobian, dF/dp_in and the inlet flux functional."""
+        from .units import density
+        msh = self.msh
         self.p_in = fem.Constant(msh, PETSc.ScalarType(0.0))
         self.p0 = fem.Constant(msh, PETSc.ScalarType(p0))
-        self.flux_target = float(flux)
-        tags = {"inlet": 1, "outlet": 2, "bottom": 3, "interface": 4, "side": 5, "symmetry": 6}
-        from .regions import facet_tags
-        self.facets = facets
-        self.ft = facet_tags(msh, {k: v for k, v in facets.items() if k in tags}, tags)
         ds = ufl.Measure("ds", domain=msh, subdomain_data=self.ft)
         u, p = ufl.split(self.w)
         v, q = ufl.TestFunctions(self.W)
@@ -86,47 +105,54 @@ class Fluid:
         F = (mu_c * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx
              + rho_c * ufl.inner(ufl.grad(u) * u, v) * dx
              - p * ufl.div(v) * dx - q * ufl.div(u) * dx
-             + self.p_in * ufl.inner(n, v) * ds(1) + self.p0 * ufl.inner(n, v) * ds(2))
-        # wall-normal cell size: a DG0 field, updated when the mesh moves
-        self.h = fem.Function(fem.functionspace(msh, ("DG", 0)))
-        self.update_cell_height()
+             + self.p_in * ufl.inner(n, v) * ds(tags.INLET) + self.p0 * ufl.inner(n, v) * ds(tags.OUTLET))
+        self.b = None
         if slip is not None:
-            Q1 = fem.functionspace(msh, ("Lagrange", 1))
-            self.b = fem.Function(Q1)
-            self.b.interpolate(lambda x: np.asarray(slip(x[0]), dtype=float))
-            P = ufl.Identity(gdim) - ufl.outer(n, n)
-            ut, vt = P * u, P * v
-            dut, dvt = P * (ufl.grad(u) * n), P * (ufl.grad(v) * n)
-            gh = NITSCHE_GAMMA * self.h
-            den = self.b + gh
-            F += mu_c * (ufl.inner(ut, vt) / den - gh / den * (ufl.inner(dut, vt) + ufl.inner(ut, dvt))
-                         - self.b * gh / den * ufl.inner(dut, dvt)) * ds(3)
-            bottom_bc_components = [1]
-        else:
-            self.b = None
-            bottom_bc_components = list(range(gdim))
+            F += self._slip_terms(slip, u, v, n, mu_c, ds(tags.BOTTOM))
         self.F = F
         dw = ufl.TrialFunction(self.W)
         self.J = ufl.derivative(F, self.w, dw)
         self.F_form = fem.form(F)
         self.J_form = fem.form(self.J)
-        self.dF_dpin = fem.form(ufl.inner(n, v) * ds(1))
-        self.flux_form = fem.form(-ufl.inner(n, v) * ds(1))  # c . w = inlet flux
-        # Dirichlet conditions, all homogeneous
+        self.dF_dpin = fem.form(ufl.inner(n, v) * ds(tags.INLET))
+        self.flux_form = fem.form(-ufl.inner(n, v) * ds(tags.INLET))  # c . w = inlet flux
+
+    def _slip_terms(self, slip, u, v, n, mu_c, ds_bottom):
+        """Nitsche's form of the Navier (Robin) condition on the bottom wall (module docstring)."""
+        Q1 = fem.functionspace(self.msh, ("Lagrange", 1))
+        self.b = fem.Function(Q1)
+        self.b.interpolate(lambda x: np.asarray(slip(x[0]), dtype=float))
+        P = ufl.Identity(self.gdim) - ufl.outer(n, n)
+        ut, vt = P * u, P * v
+        dut, dvt = P * (ufl.grad(u) * n), P * (ufl.grad(v) * n)
+        gh = NITSCHE_GAMMA * self.h
+        den = self.b + gh
+        return mu_c * (ufl.inner(ut, vt) / den - gh / den * (ufl.inner(dut, vt) + ufl.inner(ut, dvt))
+                       - self.b * gh / den * ufl.inner(dut, dvt)) * ds_bottom
+
+    def _boundary_conditions(self, symmetric):
+        """Homogeneous Dirichlet conditions: no slip on the interface and the side walls; on the
+        bottom no penetration (u_y = 0) with slip, no slip without; u_z = 0 on a symmetry plane."""
+        f, V, fdim = self.facets, self.W.sub(0), self.fdim
+        zero = lambda: fem.Constant(self.msh, PETSc.ScalarType(0.0))
         bcs = []
-        zero = lambda: fem.Constant(msh, PETSc.ScalarType(0.0))
-        walls = [facets["interface"]] + ([facets["side"]] if tdim == 3 else [])
-        for comp in range(gdim):
+
+        def fix(comp, facets):
+            dofs = fem.locate_dofs_topological(V.sub(comp), fdim, facets)
+            bcs.append(fem.dirichletbc(zero(), dofs, V.sub(comp)))
+
+        walls = [f["interface"]] + ([f["fluid_side"]] if self.tdim == 3 else [])
+        for comp in range(self.gdim):
             for fs in walls:
-                dofs = fem.locate_dofs_topological(self.W.sub(0).sub(comp), fdim, fs)
-                bcs.append(fem.dirichletbc(zero(), dofs, self.W.sub(0).sub(comp)))
-        for comp in bottom_bc_components:
-            dofs = fem.locate_dofs_topological(self.W.sub(0).sub(comp), fdim, facets["bottom"])
-            bcs.append(fem.dirichletbc(zero(), dofs, self.W.sub(0).sub(comp)))
-        if tdim == 3 and symmetric:
-            dofs = fem.locate_dofs_topological(self.W.sub(0).sub(2), fdim, facets["symmetry"])
-            bcs.append(fem.dirichletbc(zero(), dofs, self.W.sub(0).sub(2)))
-        self.bcs = bcs
+                fix(comp, fs)
+        for comp in ([1] if self.b is not None else range(self.gdim)):
+            fix(comp, f["bottom"])
+        if self.tdim == 3 and symmetric:
+            fix(2, f["fluid_symmetry"])
+        return bcs
+
+    def _solver(self):
+        """MUMPS LU (options prefix ``fluid_``); the matrix is made at the first solve."""
         self.ksp = PETSc.KSP().create(self.comm)
         self.ksp.setType("preonly")
         self.ksp.getPC().setType("lu")
@@ -135,7 +161,6 @@ class Fluid:
         self.ksp.setFromOptions()
         self.c = None
         self.A = None
-        self.stats = dict(newton_iterations=0, factorisations=0, assembly_s=0.0, solve_s=0.0)
 
     @property
     def dofs(self) -> int:

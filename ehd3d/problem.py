@@ -1,7 +1,8 @@
 """The coupled problem: fluid and layer on the two parts of one conforming mesh.
 
-Phases: :meth:`FSIProblem.setup` (submeshes, spaces, forms, the layer's LU
-factorisation, interface maps) and :meth:`FSIProblem.solve` (the coupling loop).
+Phases: :meth:`FSIProblem.setup` (submeshes with the mesh's facet tags carried
+onto them, :mod:`ehd3d.regions`; spaces, forms, the layer's LU factorisation,
+interface maps) and :meth:`FSIProblem.solve` (the coupling loop).
 
 Coupling (partitioned, Dirichlet-Neumann on the interface displacement d):
 
@@ -42,10 +43,12 @@ import numpy as np
 from dolfinx import fem
 from dolfinx import mesh as dmesh
 
+from geo import tags
+
 from . import interface as itf
+from . import regions
 from .coupling import CouplingError, fixed_point  # noqa: F401  (CouplingError: ehd3d.problem's API)
 from .fluid import Fluid
-from .regions import boundary_facets
 from .solid import Solid
 
 
@@ -99,11 +102,13 @@ class FSIProblem:
             cls = LubricationProblem
         return super().__new__(cls)
 
-    def __init__(self, msh, cell_tags, phys: Physics, *, fluid_id=1, solid_id=2, log=None):
+    def __init__(self, msh, cell_tags, phys: Physics, *, facet_tags=None, fluid_id=tags.FLUID, solid_id=tags.SOLID,
+                 log=None):
         if phys.fluid_model not in FLUID_MODELS:
             raise ValueError(f"fluid_model must be one of {', '.join(FLUID_MODELS)}; got {phys.fluid_model!r}")
         self.parent = msh
         self.cell_tags = cell_tags
+        self.facet_tags = facet_tags  # geo's (ids of geo.tags); None: tagged by position in setup
         self.phys = phys
         self.ids = (fluid_id, solid_id)
         self.comm = msh.comm
@@ -112,30 +117,40 @@ class FSIProblem:
         self.times = {}
 
     # ------------------------------------------------------------ setup
+    def _part(self, cell_id, part, parent_tags):
+        """The submesh of a part, its cells in the parent, and its facet tags (geo's ids,
+        carried over from the parent's)."""
+        tdim = self.tdim
+        sub, cells, vertices, _ = dmesh.create_submesh(self.parent, tdim, self.cell_tags.find(cell_id))
+        names = tags.part_facets(part, tdim, self.phys.symmetric)
+        return sub, cells, regions.transfer(self.parent, parent_tags, sub, vertices, names, part)
+
     def setup(self):
         t0 = time.perf_counter()
         ph = self.phys
-        tdim = self.parent.topology.dim
-        self.tdim = tdim
+        self.tdim = self.parent.topology.dim
         film = ph.fluid_model == "lubrication"  # no fluid mesh: the film lives on the layer's interface
+        parent_tags, self.facets_from = self.facet_tags, "mesh facet tags"
+        if parent_tags is None:  # a mesh without facet tags (the tests' structured slabs)
+            parent_tags = regions.tag_by_position(self.parent, self.cell_tags, L=ph.L, H=ph.H, W=ph.W,
+                                                  symmetric=ph.symmetric, fluid_id=self.ids[0],
+                                                  solid_id=self.ids[1])
+            self.facets_from = "position"
         ff = {}
         if not film:
-            self.fmesh, self.fcells, _, _ = dmesh.create_submesh(self.parent, tdim, self.cell_tags.find(self.ids[0]))
-            ff = boundary_facets(self.fmesh, L=ph.L, H=ph.H, W=ph.W, symmetric=ph.symmetric, part="fluid")
-        self.smesh, self.scells, _, _ = dmesh.create_submesh(self.parent, tdim, self.cell_tags.find(self.ids[1]))
-        sf = boundary_facets(self.smesh, L=ph.L, H=ph.H, W=ph.W, symmetric=ph.symmetric, part="solid")
-        for name, fs in list(ff.items()) + list(sf.items()):
-            n = self.comm.allreduce(len(fs))
-            if n == 0:
-                raise RuntimeError(f"mesh has no '{name}' facets: check the geometry (L = {ph.L}, H = {ph.H} mm)")
+            self.fmesh, self.fcells, self.fluid_tags = self._part(self.ids[0], "fluid", parent_tags)
+            ff = regions.by_name(self.fluid_tags, tags.part_facets("fluid", self.tdim, ph.symmetric))
+        self.smesh, self.scells, self.solid_tags = self._part(self.ids[1], "solid", parent_tags)
+        sf = regions.by_name(self.solid_tags, tags.part_facets("solid", self.tdim, ph.symmetric))
         self.times["submesh_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         if not film:  # the film is made in _interface_maps, from the layer's interface
-            self.fluid = Fluid(self.fmesh, ff, mu=ph.mu, rho=ph.rho, p0=ph.p0, flux=ph.flux, slip=ph.slip,
-                               inertia=ph.inertia and ph.fluid_model != "stokes", symmetric=ph.symmetric)
+            self.fluid = Fluid(self.fmesh, self.fluid_tags, mu=ph.mu, rho=ph.rho, p0=ph.p0, flux=ph.flux,
+                               slip=ph.slip, inertia=ph.inertia and ph.fluid_model != "stokes",
+                               symmetric=ph.symmetric)
             self.times["fluid_setup_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        self.solid = Solid(self.smesh, sf, E=ph.E, nu=ph.nu, ends=ph.layer_ends, sides=ph.layer_sides,
+        self.solid = Solid(self.smesh, self.solid_tags, E=ph.E, nu=ph.nu, ends=ph.layer_ends, sides=ph.layer_sides,
                            symmetric=ph.symmetric, formulation=ph.formulation,
                            solver=ph.layer_solver, rtol=ph.layer_rtol, adaptive=True)
         self.times["solid_setup_factorise_s"] = time.perf_counter() - t0

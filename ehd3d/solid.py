@@ -70,10 +70,13 @@ from dolfinx import fem, la
 from dolfinx.fem.petsc import assemble_matrix
 from petsc4py import PETSc
 
+from geo import tags
 from geo.resources import auto_layer_solver, layer_solver_for  # noqa: F401  (the "auto" rule lives with the memory model)
 
-END_CONDITIONS = ("rollers", "free", "clamped")
-SIDE_CONDITIONS = ("free", "clamped", "rollers")
+from .regions import by_name
+
+END_CONDITIONS = tags.LAYER_ENDS
+SIDE_CONDITIONS = tags.LAYER_SIDES
 FORMULATIONS = ("mixed", "displacement")
 SOLVERS = ("direct", "iterative")
 DEFAULT_MAX_IT = 400
@@ -123,6 +126,23 @@ def lame(E, nu, formulation="mixed"):
     return G, inv_lam
 
 
+def _check_options(ends, sides, formulation, solver, rtol, max_it):
+    """ValueError naming an option outside its range."""
+    if ends not in END_CONDITIONS:
+        raise ValueError(f"layer_ends must be one of {END_CONDITIONS}; got {ends!r}")
+    if sides not in SIDE_CONDITIONS:
+        raise ValueError(f"layer_sides must be one of {SIDE_CONDITIONS}; got {sides!r}")
+    if formulation not in FORMULATIONS:
+        raise ValueError(f"formulation must be 'mixed' or 'displacement'; got {formulation!r}")
+    if solver not in SOLVERS:
+        raise ValueError(f"layer solver must be one of {SOLVERS} ('auto' is resolved by the caller with "
+                         f"auto_layer_solver); got {solver!r}")
+    if solver == "iterative" and not (0.0 < rtol < 1.0 and math.isfinite(rtol)):
+        raise ValueError(f"layer_rtol must lie in (0, 1); got {rtol!r}")
+    if solver == "iterative" and not (isinstance(max_it, int) and max_it >= 1):
+        raise ValueError(f"max_it must be an integer >= 1; got {max_it!r}")
+
+
 def rigid_body_modes(V):
     """The rigid-body modes of a blocked vector space V (3 in 2D, 6 in 3D), orthonormalised,
     as a PETSc near-nullspace over V's owned dofs."""
@@ -146,62 +166,77 @@ def rigid_body_modes(V):
 
 
 class Solid:
+    """The layer: spaces, the bilinear form, boundary conditions and the (direct or
+    iterative) solver, set up once; :meth:`solve` takes nodal loads.
+
+    Parameters
+    ----------
+    msh : the layer's (sub)mesh, coordinates in mm.
+    facets : its facet tags, with the ids of :mod:`geo.tags` (platform, layer_inlet_end,
+        layer_outlet_end, solid_side, solid_symmetry: :func:`geo.tags.part_facets`), as
+        :func:`ehd3d.regions.transfer` makes them; or a dict of facet arrays by those names.
+    E, nu : Young's modulus (Pa) and Poisson ratio (up to 1/2 for the mixed form).
+    ends, sides : the conditions on the end faces and (3D) the side faces
+        (:data:`geo.tags.LAYER_ENDS`, :data:`geo.tags.LAYER_SIDES`).
+    symmetric : a half domain: u_z = 0 on the symmetry plane.
+    formulation, solver, rtol, max_it, adaptive : module docstring.
+    """
+
     def __init__(self, msh, facets, *, E, nu, ends="rollers", sides="free", symmetric=False,
                  formulation="mixed", solver="direct", rtol=1e-10, max_it=DEFAULT_MAX_IT, adaptive=False):
         t0 = time.perf_counter()
-        if ends not in END_CONDITIONS:
-            raise ValueError(f"layer_ends must be one of {END_CONDITIONS}; got {ends!r}")
-        if sides not in SIDE_CONDITIONS:
-            raise ValueError(f"layer_sides must be one of {SIDE_CONDITIONS}; got {sides!r}")
-        if formulation not in FORMULATIONS:
-            raise ValueError(f"formulation must be 'mixed' or 'displacement'; got {formulation!r}")
-        if solver not in SOLVERS:
-            raise ValueError(f"layer solver must be one of {SOLVERS} ('auto' is resolved by the caller with "
-                             f"auto_layer_solver); got {solver!r}")
-        if solver == "iterative" and not (0.0 < rtol < 1.0 and math.isfinite(rtol)):
-            raise ValueError(f"layer_rtol must lie in (0, 1); got {rtol!r}")
-        if solver == "iterative" and not (isinstance(max_it, int) and max_it >= 1):
-            raise ValueError(f"max_it must be an integer >= 1; got {max_it!r}")
-        G, inv_lam = lame(E, nu, formulation)
+        _check_options(ends, sides, formulation, solver, rtol, max_it)
         self.msh = msh
         self.comm = msh.comm
         self.solver = solver
         self.rtol = float(rtol)
         self.max_it = max_it
         self.adaptive = bool(adaptive)
+        self.formulation = formulation
+        self.G, self.inv_lam = lame(E, nu, formulation)
+        self.lam = math.inf if self.inv_lam == 0.0 else 1.0 / self.inv_lam
         self._W, self._Z = [], []  # projection basis: A Z = W, W orthonormal
         self._inserted = []  # option keys this layer put into PETSc's database
         tdim = msh.topology.dim
         self.fdim = tdim - 1
-        gdim = msh.geometry.dim
-        self.gdim = gdim
-        cell = msh.basix_cell()
-        self.G, self.inv_lam = G, inv_lam
-        self.lam = math.inf if inv_lam == 0.0 else 1.0 / inv_lam
-        vec = element("Lagrange", cell, 2, shape=(gdim,))
-        self.formulation = formulation
-        if formulation == "mixed":
-            self.S = fem.functionspace(msh, mixed_element([vec, element("Lagrange", cell, 1)]))
-            self.U = self.S.sub(0)
-        else:
-            self.S = fem.functionspace(msh, vec)
-            self.U = self.S
-        self.sol = fem.Function(self.S)
-        self._fixed = self._fixed_facets(facets, ends, sides, symmetric, tdim, gdim)
+        self.gdim = msh.geometry.dim
+        if hasattr(facets, "find"):
+            facets = by_name(facets, tags.part_facets("solid", tdim, symmetric))
+        self._spaces()
+        self._fixed = self._fixed_facets(facets, ends, sides, symmetric, tdim, self.gdim)
         self.bcs = self._bcs(self.U)
         self.bc_dofs = np.unique(np.concatenate([bc.dof_indices()[0] for bc in self.bcs]))
         self.stats = dict(solver=solver, formulation=formulation, iterations=[], solve_s=[], setup_s=0.0)
-        if solver == "direct":
-            self._setup_direct()
-        elif formulation == "mixed":
-            self._setup_minres()
-        else:
-            self._setup_cg()
+        self._setup_solver()
         self.stats["setup_s"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------ setup
+    def _spaces(self):
+        """Q2 displacement, with a Q1 pressure for the mixed form; the solution ``sol``."""
+        cell = self.msh.basix_cell()
+        vec = element("Lagrange", cell, 2, shape=(self.gdim,))
+        if self.formulation == "mixed":
+            self.S = fem.functionspace(self.msh, mixed_element([vec, element("Lagrange", cell, 1)]))
+            self.U = self.S.sub(0)
+        else:
+            self.S = fem.functionspace(self.msh, vec)
+            self.U = self.S
+        self.sol = fem.Function(self.S)
+
+    def _setup_solver(self):
+        """The matrix and its solver: MUMPS LU (factorised here), MINRES (mixed) or CG."""
+        if self.solver == "direct":
+            self._setup_direct()
+        elif self.formulation == "mixed":
+            self._setup_minres()
+        else:
+            self._setup_cg()
+
     @staticmethod
     def _fixed_facets(facets, ends, sides, symmetric, tdim, gdim):
+        """The facets where each displacement component is held at 0: the platform (all),
+        the end faces (rollers: u_x; clamped: all), the side faces (rollers: u_z; clamped:
+        all) and the symmetry plane (u_z)."""
         fixed = {c: [facets["platform"]] for c in range(gdim)}
         end_facets = np.union1d(facets["layer_inlet_end"], facets["layer_outlet_end"]).astype(np.int32)
         if ends == "rollers":
@@ -211,12 +246,12 @@ class Solid:
                 fixed[c].append(end_facets)
         if tdim == 3:
             if sides == "rollers":
-                fixed[2].append(facets["side"])
+                fixed[2].append(facets["solid_side"])
             elif sides == "clamped":
                 for c in range(gdim):
-                    fixed[c].append(facets["side"])
+                    fixed[c].append(facets["solid_side"])
             if symmetric:
-                fixed[2].append(facets["symmetry"])
+                fixed[2].append(facets["solid_symmetry"])
         return {c: np.unique(np.concatenate(lists)).astype(np.int32) for c, lists in fixed.items()}
 
     def _bcs(self, V):
@@ -231,9 +266,9 @@ class Solid:
     def _eps(w):
         return ufl.sym(ufl.grad(w))
 
-    def _setup_direct(self):
-        eps = self._eps
-        G = self.G
+    def _form(self):
+        """The bilinear form on the whole space S (mixed, or pure displacement), compiled."""
+        eps, G = self._eps, self.G
         if self.formulation == "mixed":
             (u, pi), (v, psi) = ufl.TrialFunctions(self.S), ufl.TestFunctions(self.S)
             il = fem.Constant(self.msh, PETSc.ScalarType(self.inv_lam))  # kept at 0: the pressure diagonal stays
@@ -241,9 +276,20 @@ class Solid:
         else:
             u, v = ufl.TrialFunction(self.S), ufl.TestFunction(self.S)
             a = (2 * G * ufl.inner(eps(u), eps(v)) + self.lam * ufl.div(u) * ufl.div(v)) * ufl.dx
-        self.a = fem.form(a)
+        return fem.form(a)
+
+    def _assembled_operator(self):
+        """A on S with the Dirichlet rows and columns set (the diagonal 1)."""
+        self.a = self._form()
         self.A = assemble_matrix(self.a, bcs=self.bcs)
         self.A.assemble()
+        self.b = self.A.createVecLeft()
+        self.x = self.sol.x.petsc_vec
+        self._from = None
+
+    def _setup_direct(self):
+        """MUMPS LU of A, factorised once (options prefix ``solid_``)."""
+        self._assembled_operator()
         self.ksp = PETSc.KSP().create(self.comm)
         self.ksp.setOperators(self.A)
         self.ksp.setType("preonly")
@@ -253,18 +299,10 @@ class Solid:
         self.ksp.setOptionsPrefix("solid_")
         self.ksp.setFromOptions()
         self.ksp.setUp()  # factorise once
-        self.b = self.A.createVecLeft()
-        self.x = self.sol.x.petsc_vec
-        self._from = None
 
     def _setup_cg(self):
         """Displacement form: CG + BoomerAMG (the rigid-body near-nullspace attached for GAMG)."""
-        eps = self._eps
-        u, v = ufl.TrialFunction(self.S), ufl.TestFunction(self.S)
-        a = (2 * self.G * ufl.inner(eps(u), eps(v)) + self.lam * ufl.div(u) * ufl.div(v)) * ufl.dx
-        self.a = fem.form(a)
-        self.A = assemble_matrix(self.a, bcs=self.bcs)
-        self.A.assemble()
+        self._assembled_operator()
         self.nullspace, self._ns_basis = rigid_body_modes(self.S)
         self.A.setNearNullSpace(self.nullspace)
         ksp = self.ksp = PETSc.KSP().create(self.comm)
@@ -273,9 +311,6 @@ class Solid:
         ksp.setType("cg")
         _defaults("solid_", AMG_OPTIONS, self._inserted)
         self._finish_krylov(ksp)
-        self.b = self.A.createVecLeft()
-        self.x = self.sol.x.petsc_vec
-        self._from = None
 
     def _setup_minres(self):
         """Mixed form: MINRES, block-diagonal preconditioner diag(AMG(A), Chebyshev((1/2G + 1/lambda) M_p))."""

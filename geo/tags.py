@@ -22,6 +22,15 @@ SOLID_SIDE         19  solid, z = +W (and z = -W in a full domain); 3D only
 FLUID_SYMMETRY     20  fluid, z = 0 in a half domain; 3D only
 SOLID_SYMMETRY     21  solid, z = 0 in a half domain; 3D only
 =================  ==  =============================================
+
+The names of these regions (:data:`FACETS`) are the names of the boundary
+conditions and of the coupling interface everywhere: ``ehd3d`` carries the
+tags onto its fluid and solid parts (:mod:`ehd3d.regions`) and asks for each
+region by name; :func:`part_facets` lists each part's regions. The conditions
+a scene can choose for them (:data:`LAYER_ENDS` on layer_inlet_end and
+layer_outlet_end, :data:`LAYER_SIDES` on solid_side, :data:`FLUID_SIDES` on
+fluid_side) and the interface coupling schemes (:data:`COUPLINGS`) are named
+here too.
 """
 from __future__ import annotations
 
@@ -84,3 +93,29 @@ def facet_names(dimension: int, symmetry: bool) -> tuple[str, ...]:
         if symmetry:
             names += ["fluid_symmetry", "solid_symmetry"]
     return tuple(names)
+
+
+def part_facets(part: str, dimension: int, symmetry: bool) -> tuple[str, ...]:
+    """The facet regions of the fluid or the solid part ("fluid" | "solid") of a mesh of
+    this dimension and symmetry (the interface belongs to both)."""
+    if part == "fluid":
+        names = ["inlet", "outlet", "bottom", "interface"]
+    elif part == "solid":
+        names = ["layer_inlet_end", "layer_outlet_end", "interface", "platform"]
+    else:
+        raise ValueError(f"part must be 'fluid' or 'solid'; got {part!r}")
+    if dimension == 3:
+        names.append(f"{part}_side")
+        if symmetry:
+            names.append(f"{part}_symmetry")
+    return tuple(names)
+
+
+#: Conditions on the layer's end faces (layer_inlet_end, layer_outlet_end): rollers u_x = 0.
+LAYER_ENDS = ("rollers", "free", "clamped")
+#: Conditions on the layer's side faces (solid_side, 3D): rollers u_z = 0.
+LAYER_SIDES = ("free", "clamped", "rollers")
+#: Conditions on the fluid's side walls (fluid_side, 3D).
+FLUID_SIDES = ("no-slip",)
+#: Coupling schemes on the interface (ehd3d.coupling).
+COUPLINGS = ("iqn-ils", "aitken")

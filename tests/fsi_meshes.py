@@ -2,7 +2,10 @@
 
 A rectangle (2D) or box (3D) of nx x (ny_f + ny_s) [x nz] cells whose rows are
 mapped so that the first ny_f rows fill the fluid 0 <= y <= H and the rest the
-layer H <= y <= H + Delta(x); cell tag 1 = fluid, 2 = layer. Lengths in mm.
+layer H <= y <= H + Delta(x); cell tag 1 = fluid, 2 = layer (geo.tags.FLUID, SOLID).
+Lengths in mm. They have no facet tags: ehd3d.problem.FSIProblem tags such a mesh
+by position (ehd3d.regions.tag_by_position, with geo.tags' ids, as geo.mesh tags its
+meshes) and then carries the tags onto its parts as it does geo's.
 In 3D the box spans 0 <= z <= W; ``z_nodes`` (nz + 1 increasing values from 0 to W)
 moves its node planes, e.g. to grade the cells toward the side wall z = W.
 ``split=True`` (2D, 2 ranks) puts every fluid cell on rank 0 and every layer cell on

@@ -3,7 +3,8 @@ coupled 2D solver against the reduced model (with and without a slip b(x)), the 
 solver with roller sides against the 2D (plane-strain) one and the side-wall
 correction of a wide duct, the convective term against the first-order inertial
 correction of lubrication theory, the layer's load against the fluid's momentum
-balance, and a 2-rank solve against a 1-rank one."""
+balance, a 2-rank solve against a 1-rank one, and geo's facet tags carried onto the
+fluid and solid parts (ehd3d.regions) as the regions the coupled problem uses."""
 import sys
 from pathlib import Path
 
@@ -24,10 +25,12 @@ from ranks import assert_same_solve, serial_on_root, summary  # noqa: E402
 
 import ehd_reduced as er  # noqa: E402
 from ehd3d import units  # noqa: E402
+from geo import tags  # noqa: E402
 from ehd3d.problem import FSIProblem, Physics  # noqa: E402
 from ehd3d.regions import boundary_facets  # noqa: E402
 from ehd3d.solid import Solid  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
 L, H = 50.0, 0.01  # mm
 MU, Q = 1e-3, units.flow_per_width(6.25e-10)
 
@@ -273,9 +276,10 @@ def _fluid_momentum_balance(pb):
     out = np.zeros(pb.gdim)
     for i in range(pb.gdim):
         e = ufl.as_vector([1.0 if j == i else 0.0 for j in range(pb.gdim)])
-        t = (-p_in * ufl.dot(n, e) * ds(1) - p0 * ufl.dot(n, e) * ds(2)
-             + ufl.dot(mu * ufl.grad(u) * n - p * n, e) * ds(3)
-             - rho * ufl.dot(u, e) * ufl.dot(u, n) * (ds(1) + ds(2)))
+        inlet, outlet, bottom = ds(tags.INLET), ds(tags.OUTLET), ds(tags.BOTTOM)  # geo's ids on the fluid part
+        t = (-p_in * ufl.dot(n, e) * inlet - p0 * ufl.dot(n, e) * outlet
+             + ufl.dot(mu * ufl.grad(u) * n - p * n, e) * bottom
+             - rho * ufl.dot(u, e) * ufl.dot(u, n) * (inlet + outlet))
         out[i] = pb.comm.allreduce(fem.assemble_scalar(fem.form(t)))
     return out
 
@@ -350,3 +354,87 @@ def test_3d_with_roller_sides_is_the_plane_strain_solve_with_the_duct_side_wall_
     measured = (r3.p_in - p0) / (r2.p_in - p0) - 1
     assert expected == pytest.approx(1.23e-3, rel=0.05)
     assert measured == pytest.approx(expected, rel=0.15)
+
+
+# ---------------------------------------------------------------- regions: geo's facet tags
+def _geo_mesh(name, symmetry=None):
+    import geo
+    text = (ROOT / "scenes" / f"{name}.toml").read_text()
+    if symmetry is False:
+        assert "symmetry = true" in text
+        text = text.replace("symmetry = true", "symmetry = false")
+    return geo.build(geo.loads(text, source=f"{name}.toml"), level="coarse", comm=MPI.COMM_WORLD)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("name, symmetry", [("fig3b-table1-2d", None), ("fig3b-table1-wL10", True),
+                                            ("fig3b-table1-wL10", False)])
+def test_geo_facet_tags_are_carried_onto_both_parts(name, symmetry):
+    """ehd3d.regions.transfer puts geo's facet tags (geo.tags ids, as geo.mesh writes them)
+    onto the fluid and solid submeshes: each region of each part has, on every rank, the
+    facets that the position search (the fallback for meshes without tags) finds, and the
+    number of facets geo counted for it (mesh.json's 'facets'); the interface, an interior
+    facet set of the whole mesh, is a boundary of both parts with the same facets."""
+    from dolfinx import mesh as dmesh
+
+    from ehd3d import regions
+    g = _geo_mesh(name, symmetry)
+    msh, info = g.mesh, g.info
+    sym = bool(info.get("symmetry"))
+    tdim, comm = msh.topology.dim, msh.comm
+    by_pos = regions.tag_by_position(msh, g.cell_tags, L=info["L"], H=info["H"], W=info["W"], symmetric=sym)
+    n_owned = msh.topology.index_map(tdim - 1).size_local
+    owned = lambda t: (t.indices[t.indices < n_owned], t.values[t.indices < n_owned])
+    np.testing.assert_array_equal(owned(by_pos)[0], owned(g.facet_tags)[0])  # the same facets, the same ids
+    np.testing.assert_array_equal(owned(by_pos)[1], owned(g.facet_tags)[1])
+    midpoints = {}
+    for part, cid in (("fluid", tags.FLUID), ("solid", tags.SOLID)):
+        sub, _, vmap, _ = dmesh.create_submesh(msh, tdim, g.cell_tags.find(cid))
+        names = tags.part_facets(part, tdim, sym)
+        from_geo = regions.transfer(msh, g.facet_tags, sub, vmap, names, part)
+        from_pos = regions.transfer(msh, by_pos, sub, vmap, names, part)
+        np.testing.assert_array_equal(from_geo.indices, from_pos.indices)
+        np.testing.assert_array_equal(from_geo.values, from_pos.values)
+        for n in names:
+            f = from_geo.find(tags.id_of(n))
+            assert comm.allreduce(f.size) == info["facets"][n], (part, n)
+        f = from_geo.find(tags.INTERFACE)
+        mid = dmesh.compute_midpoints(sub, tdim - 1, f)
+        assert np.abs(mid[:, 1] - info["H"]).max(initial=0.0) < 1e-9
+        midpoints[part] = np.concatenate(comm.allgather(np.round(mid, 9)))
+    key = lambda m: m[np.lexsort(m.T[::-1])]
+    np.testing.assert_array_equal(key(midpoints["fluid"]), key(midpoints["solid"]))
+
+
+@pytest.mark.mpi
+def test_the_coupled_problem_takes_its_regions_from_the_mesh_tags():
+    """FSIProblem uses the facet tags it is given, not positions: a mesh whose tags swap the
+    inlet and the outlet gets its inlet (the flux constraint and p_in) at x = +L, so the flow
+    in the rigid channel runs toward -x, the mirror image (the same pressure drop); without
+    tags it is tagged by position, inlet at x = -L, and gives the geo-tagged solve."""
+    from dolfinx import mesh as dmesh
+
+    from ehd3d.run import prepare
+    g = _geo_mesh("fig3b-table1-2d")
+    ft = g.facet_tags
+    swap = {tags.INLET: tags.OUTLET, tags.OUTLET: tags.INLET}
+    swapped = dmesh.meshtags(g.mesh, ft.dim, ft.indices, np.array([swap.get(v, v) for v in ft.values], np.int32))
+    ph = prepare(ROOT / "scenes" / "fig3b-table1-2d.toml", "coarse").physics()
+    ph.fluid_model, ph.inertia = "stokes", False
+    x_inlet, drops, flows = {}, {}, {}
+    for how, tags_given in (("geo", ft), ("swapped", swapped), ("position", None)):
+        pb = FSIProblem(g.mesh, g.cell_tags, ph, facet_tags=tags_given, log=lambda *a: None).setup()
+        assert pb.facets_from == ("position" if tags_given is None else "mesh facet tags")
+        fl = pb.fluid
+        mid = dmesh.compute_midpoints(fl.msh, fl.fdim, fl.facets["inlet"])
+        x_inlet[how] = pb.comm.allgather(mid[:, 0].tolist())
+        fl.solve(ph.p0)  # the rigid channel
+        drops[how] = float(fl.p_in.value) - ph.p0
+        ux = fem.form(fl.w.sub(0)[0] * ufl.dx(domain=fl.msh))
+        flows[how] = pb.comm.allreduce(fem.assemble_scalar(ux))
+    xs = lambda how: {round(x, 9) for xl in x_inlet[how] for x in xl}
+    assert xs("geo") == xs("position") == {-ph.L} and xs("swapped") == {ph.L}
+    assert drops["geo"] > 0 and drops["swapped"] == pytest.approx(drops["geo"], rel=1e-9)
+    assert flows["geo"] > 0 and flows["swapped"] == pytest.approx(-flows["geo"], rel=1e-9)
+    assert (drops["position"], flows["position"]) == (pytest.approx(drops["geo"], rel=1e-12),
+                                                      pytest.approx(flows["geo"], rel=1e-12))
