@@ -376,6 +376,20 @@ C_SIDE_WALL = 0.3151244381  # a no-slip side wall's flux deficit, a strip c h wi
 SIDES = ("free", "clamped", "rollers")
 
 
+_SECTIONS: dict = {}  # (nu, sides, degree, end_fraction, h_max, k) -> (edges, nodal shape) of r = R_STEP**k
+R_STEP = 10.0 ** (1.0 / 24.0)  # the thickness ratios at which sections are solved (24 per decade)
+
+
+def _section_entry(k, nu, sides, degree, end_fraction, h_max):
+    key = (nu, sides, degree, end_fraction, h_max, k)
+    if key not in _SECTIONS:
+        r = R_STEP ** k
+        lay = Layer(lambda z: r + 0 * z, kappa=1.0, nu=nu, ends=sides, degree=degree, h_max=h_max,
+                    end_fraction=end_fraction)
+        _SECTIONS[key] = (lay, lay.solve(np.ones(len(lay.mesh.nodes))) / r)
+    return _SECTIONS[key]
+
+
 class CrossSection:
     """The layer's cross-section at finite half-width W: the span-wise shape of its surface
     displacement under a uniform pressure, s(z; r) = u(z) / u_plane-strain, r = Delta / W,
@@ -383,20 +397,25 @@ class CrossSection:
 
     Each shape is the plane-strain layer of :class:`Layer` turned through a right angle
     (the cross-section of a layer that is slender in x deforms in plane strain in (y, z)),
-    solved for r on a geometric grid covering ``r_range`` and interpolated in log r; the
-    span-wise points ``z`` (on [-1, 1], units of W) and their quadrature weights for the
+    solved for r on the fixed geometric grid R_STEP^k that covers ``r_range`` (solved once per
+    material and kept, so that other layers reuse them) and interpolated linearly in log r;
+    the span-wise points ``z`` (on [-1, 1], units of W) and their quadrature weights for the
     average over the width are those of the thinnest section's mesh.
     """
 
-    def __init__(self, r_range, *, nu, sides="free", degree=8, ratio=1.08, end_fraction=0.05, h_max=0.05):
+    def __init__(self, r_range, *, nu, sides="free", degree=8, end_fraction=0.05, h_max=0.05):
         if sides not in SIDES:
             raise ValueError(f"sides must be one of {', '.join(map(repr, SIDES))}; got {sides!r}")
         lo, hi = float(min(r_range)), float(max(r_range))
-        n = max(2, int(math.ceil(math.log(hi / lo) / math.log(ratio))) + 1) if hi > lo else 2
-        self.r = np.geomspace(lo / 1.001, hi * 1.001, n)
+        if not (lo > 0 and np.isfinite(hi)):
+            raise ValueError(f"the section's thickness ratios must be finite and > 0; got {r_range!r}")
+        k0 = int(math.floor(math.log(lo) / math.log(R_STEP) + 1e-9))
+        k1 = max(k0 + 1, int(math.ceil(math.log(hi) / math.log(R_STEP) - 1e-9)))
+        ks = range(k0, k1 + 1)
+        self.r = R_STEP ** np.arange(k0, k1 + 1, dtype=float)
         self.nu, self.sides = nu, sides
-        opts = dict(kappa=1.0, nu=nu, ends=sides, degree=degree, h_max=h_max, end_fraction=end_fraction)
-        base = Layer(lambda z: self.r[0] + 0 * z, **opts)
+        entries = [_section_entry(k, nu, sides, degree, end_fraction, h_max) for k in ks]
+        base = entries[0][0]
         self._base = base
         z = base.mesh.nodes
         self.z = 0.5 * (z - z[::-1])  # exactly symmetric
@@ -408,12 +427,7 @@ class CrossSection:
         wts[2::2] += h / 6
         self.weights = wts / 2.0  # the average over [-1, 1]
         self.mid = int(np.argmin(np.abs(self.z)))
-        shapes = []
-        for r in self.r:
-            lay = base if r == self.r[0] else Layer(lambda zz, r=r: r + 0 * zz, **opts)
-            u = lay.solve(np.ones(len(lay.mesh.nodes)))
-            shapes.append(lay.interpolate(u, self.z) / r)
-        self.shapes = np.array(shapes)  # (n_r, n_z)
+        self.shapes = np.array([lay.interpolate(s, self.z) for lay, s in entries])  # (n_r, n_z)
 
     def shape_at(self, r, z):
         """s at arbitrary span-wise points z (in [-1, 1]) for one thickness ratio r (P2 interpolation)."""
