@@ -221,7 +221,7 @@ class _Flat:
 
 def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf,
                        sides="free", x=None, xi_floor=1e-3, regularize=True, accept=(), tol=1e-2, max_iter=30,
-                       interp="pchip", degree=None, h_max=None, end_fraction=None):
+                       interp="pchip", degree=None, h_max=None, end_fraction=None, smooth=0.1):
     """Inverse problem B with the extended layer: the profile xi (with beta, phi0, p0_bar) whose
     extended-model midplane gap meets the target.
 
@@ -229,7 +229,9 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     design is the paper's where Winkler is right) and corrects the thickness where the extended
     model's gap misses: Delta <- Delta ((T - 1) / (g - 1))^(1/s), g the extended forward solve
     of the current layer, s the local exponent of the deflection in the thickness (1 for
-    Winkler; estimated per point from the last two iterations, in [1, 4]); until
+    Winkler; estimated per point from the last two iterations, in [1, 4]), the step smoothed
+    over ``smooth`` x the local thickness (the layer cannot make features narrower than it is
+    thick, and a pointwise step oscillates in the end boundary layers); until
     max |g - T| <= tol x max T. The verifying solve is the returned ``forward``; the
     ``regularisation`` lists the corrections and the Winkler design's own steps. A target the
     iteration cannot meet in ``max_iter`` corrections (a feature narrower than the layer is
@@ -285,6 +287,7 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
         thick = d0.beta * d0.xi_at(xg)
         b_k, xi_k, f = forward(thick)
     omega = 1.0
+    sm, since_best = smooth, 0
     for k in range(1, max_iter + 1):
         err = float(np.abs(f.gap - target).max()) / scale
         if history:
@@ -292,9 +295,14 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
         history.append(err)
         if best is None or err < best[0]:
             best = (err, b_k, xi_k, f, thick)
-        elif err > 2 * best[0]:  # restart from the best layer with a shorter step
-            _, b_k, xi_k, f, thick = best
-            prev = None
+            since_best = 0
+        else:
+            since_best += 1
+            if err > 2 * best[0] or since_best >= 5:  # restart from the best layer with a shorter step;
+                _, b_k, xi_k, f, thick = best  # stalled: toggle the smoothing
+                prev = None
+                if since_best >= 5:
+                    sm, since_best, omega = (0.0 if sm else smooth), 0, 0.5
         if err <= tol or k == max_iter:
             break
         # where the layer deflects the wrong way (the end boundary layers: material pushed along
@@ -310,7 +318,10 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
         prev = (thick, f.gap)
         lam = omega
         for _ in range(6):  # back off a step that closes the channel
-            trial = thick * np.clip(ratio, 0.5, 2.0) ** (lam / s)
+            step_log = np.log(np.clip(ratio, 0.5, 2.0)) * (lam / s)
+            if sm:
+                step_log = _smooth(xg, step_log, sm * thick / kappa)
+            trial = thick * np.exp(step_log)
             trial = np.maximum(trial, xi_floor * trial.max())
             try:
                 b_k, xi_k, f = forward(trial)
@@ -337,3 +348,14 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
                             target_error=float(np.abs(f.gap - target).max()), gamma=gamma, kappa=kappa, beta=b_k,
                             phi0=per_beta * b_k, p0_bar=d0.p0_bar, regularisation=steps, tol=tol,
                             accepted=d0.accepted, forward=f, xi_at=f.xi_at, b_over_H_at=d0.b_over_H_at)
+
+
+def _smooth(x, y, width):
+    """y smoothed by a Gaussian of local standard deviation ``width`` (array on x; reflected ends)."""
+    out = np.empty_like(y)
+    for i in range(len(x)):
+        w = max(float(width[i]), 1e-12)
+        m = np.abs(x - x[i]) < 4 * w
+        k = np.exp(-0.5 * ((x[m] - x[i]) / w) ** 2)
+        out[i] = float((k * y[m]).sum() / k.sum())
+    return out
