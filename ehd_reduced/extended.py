@@ -243,7 +243,9 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     from .errors import InfeasibleTargetError
 
     nu, ends, width, sides = check_layer_args(nu, ends, width, sides)
-    dq, dh, de = default_mesh(ends)
+    # the design shapes the layer within the end boundary layers: the finer mesh of the free and
+    # clamped ends for every end condition, so that the design does not lean on the mesh
+    dq, dh, de = default_mesh("free")
     degree = dq if degree is None else degree
     h_max = dh if h_max is None else h_max
     end_fraction = de if end_fraction is None else end_fraction

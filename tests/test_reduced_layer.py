@@ -225,7 +225,7 @@ def test_extended_inverse_b_round_trip(case, system, width, sides):
     scale = np.abs(d.gap_target).max()
     assert d.target_error <= d.tol * scale
     fwd = solve_extended(d.xi_at, 0.0, gamma=d.gamma, kappa=d.kappa, phi0=d.phi0, p0_bar=d.p0_bar, beta=d.beta,
-                         nu=sysm.nu, width=width, sides=sides, x=c.x, degree=8, h_max=0.05, end_fraction=0.05)
+                         nu=sysm.nu, width=width, sides=sides, x=c.x, degree=10, h_max=0.025, end_fraction=0.02)
     assert np.abs(fwd.gap - d.gap_target).max() <= (d.tol + 2e-3) * scale
     wink = solve_extended(c.xi_at, 0.0, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar, beta=c.beta,
                           nu=sysm.nu, width=width, sides=sides, x=c.x, estimate=False)
