@@ -8,6 +8,11 @@ a target gap), :func:`inverse_b` (layer profile for a target gap),
 :mod:`ehd_reduced.fields`. The paper's cases: :mod:`ehd_reduced.cases`.
 Dimensional systems and groups: :mod:`ehd_reduced.params`.
 
+The layer beyond Winkler (its thickness, compressibility, end conditions and, at
+finite width, its cross-section): ``solve(..., layer="extended", nu=..., beta=...)``
+and ``inverse_b(..., layer="extended", ...)``, see :mod:`ehd_reduced.extended`
+(mechanics and the exact plane-strain kernel in :mod:`ehd_reduced.layer`).
+
 Every solve and inverse problem estimates its memory before allocating and
 refuses above a limit: :mod:`ehd_reduced.memory` (``max_memory=``, the
 environment variable ``EHD_REDUCED_MAX_MEMORY``).
@@ -19,6 +24,7 @@ from .errors import ChannelClosedError, ConvergenceError, InfeasibleTargetError,
 from .forward import METHODS, ForwardResult, solve
 from .inverse import DesignResult, SlipDesign, inverse_a, inverse_b, inverse_c
 from .params import TABLE1, TABLE2, Dimensionless, System, lame, system
+from .extended import LAYER_MODELS, ExtendedResult  # noqa: E402  (after forward and inverse)
 
 __version__ = "0.1.0"
 
@@ -26,6 +32,7 @@ __all__ = [
     "solve", "ForwardResult", "METHODS",
     "inverse_a", "inverse_b", "inverse_c", "DesignResult", "SlipDesign",
     "System", "Dimensionless", "TABLE1", "TABLE2", "system", "lame",
+    "LAYER_MODELS", "ExtendedResult",
     "ChannelClosedError", "ConvergenceError", "InfeasibleTargetError", "MemoryLimitError", "memory",
     "__version__",
 ]
