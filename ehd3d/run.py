@@ -26,9 +26,7 @@ leaves a previous result as it was (or, if DIR held none, only its
 """
 from __future__ import annotations
 
-import json
 import resource
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field, fields
@@ -36,17 +34,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ehd_reduced._io import atomic_path, save_figure, write_text
+from ehd_reduced._io import atomic_path, git_commit, save_figure, write_json, write_text
 
 from . import units
-
-
-def _git_commit():
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parents[1],
-                              capture_output=True, text=True, timeout=10).stdout.strip() or None
-    except Exception:
-        return None
 
 
 def _versions():
@@ -63,13 +53,9 @@ def _versions():
     return v
 
 
-def _atomic_text(path: Path, text: str):
-    write_text(path, text)
-
-
 def _csv(path: Path, header, cols):
     lines = [",".join(header)] + [",".join(f"{v:.12g}" for v in row) for row in zip(*cols)]
-    _atomic_text(path, "\n".join(lines) + "\n")
+    write_text(path, "\n".join(lines) + "\n")
 
 
 @dataclass(frozen=True)
@@ -346,7 +332,7 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit
         info = _solve(config, tmp, comm, log, times, t_start)
         converged = info["converged"]
         if rank == 0:
-            _atomic_text(tmp / "run.json", json.dumps(info, indent=1, default=float) + "\n")
+            write_json(tmp / "run.json", info, indent=1, default=float)
         if converged or not out.previous:
             out.commit()
         if converged:
@@ -411,7 +397,7 @@ def _solve(config: RunConfig, out: Path, comm, log, times, t_start):
         strain["message"] = msg
         log(f"ehd3d: WARNING: {msg}")
     info = dict(scene=scene.to_dict(), scene_file=config.scene_file, level=level, versions=_versions(),
-                git_commit=_git_commit(), ranks=comm.size,
+                git_commit=git_commit(), ranks=comm.size,
                 dofs=dict(fluid=pb.fluid.dofs, solid=pb.solid.dofs),
                 cells=geom.info.get("cells"), unit="mm (solver), SI in this file unless stated",
                 p0_Pa=phys.p0, flux=phys.flux, beta=scene.beta, phi0=design.phi0, p0_bar=design.p0_bar,

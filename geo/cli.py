@@ -25,42 +25,14 @@ rank 0, every rank takes part in the XDMF output, rank 0 writes the rest.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import math
-import subprocess
 import sys
 import time
 from pathlib import Path
 
+from ehd_reduced._io import git_commit, jsonable, write_json
+
 from .scene import LEVELS
-
-
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
-                             capture_output=True, text=True, timeout=10)
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-def _jsonable(obj):
-    import numpy as np
-
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 def write_outputs(geom, out: Path, comm, msh_file: Path | None, png: bool = True) -> None:
@@ -78,10 +50,9 @@ def write_outputs(geom, out: Path, comm, msh_file: Path | None, png: bool = True
         render(geom, out / "mesh.png")
     if comm.rank == 0:
         info = dict(geom.info)
-        info["git_commit"] = _git_commit()
+        info["git_commit"] = git_commit()
         info["files"] = sorted(p.name for p in out.iterdir()) + ["mesh.json"]
-        (out / "mesh.json").write_text(json.dumps(_jsonable(info), indent=1, allow_nan=False) + "\n",
-                                       encoding="utf-8")
+        write_json(out / "mesh.json", jsonable(info), indent=1, allow_nan=False)
 
 
 def cmd_mesh(args) -> int:
