@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -58,6 +57,7 @@ def _row(info, level, solver, ranks, d):
 
 def run_levels(scene, levels, ranks, out, layer_solvers=(None,), extra=()):
     """One run per (level, layer solver, ranks), in that order; returns the rows."""
+    from .validate import launch
     rows = []
     ranks_list = [ranks] if isinstance(ranks, int) else list(ranks)
     for level in levels:
@@ -65,17 +65,14 @@ def run_levels(scene, levels, ranks, out, layer_solvers=(None,), extra=()):
             for n in ranks_list:
                 name = level + ("" if solver is None else f"-{solver}") + ("" if len(ranks_list) == 1 else f"-{n}rank")
                 d = out / name
-                cmd = ["mpirun", "-n", str(n), sys.executable, "-m", "ehd3d", "run", str(scene), "--level", level,
-                       "--out", str(d), "--no-fields", "--no-png"] + list(extra)
-                if solver is not None:
-                    cmd += ["--layer-solver", solver]
-                print("bench:", " ".join(cmd), flush=True)
-                r = subprocess.run(cmd, cwd=ROOT, text=True, capture_output=True)
-                if r.returncode != 0:
-                    print(r.stdout[-2000:], r.stderr[-2000:], file=sys.stderr)
-                    rows.append(dict(level=level, solver=solver or "scene", ranks=n, failed=True))
+                opts = list(extra) + ([] if solver is None else ["--layer-solver", solver])
+                info = launch(scene, level, d, n, opts, tag="bench")
+                if not info.get("converged"):
+                    print(info.get("stderr_tail", ""), file=sys.stderr)
+                    rows.append(dict(level=level, solver=solver or "scene", ranks=n, failed=True,
+                                     error=info.get("error")))
                     continue
-                rows.append(_row(json.loads((d / "run.json").read_text()), level, solver, n, d))
+                rows.append(_row(info, level, solver, n, d))
     ok = [r for r in rows if not r["failed"]]
     if ok:
         finest = [r for r in ok if r["level"] == ok[-1]["level"]]

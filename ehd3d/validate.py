@@ -86,27 +86,77 @@ def _read_csv(path):
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
-def _run(scene, level, out, ranks, extra=(), reuse=False):
+def launch(scene, level, out, ranks, extra=(), *, tag="validate", reuse=False, fields=False):
+    """One ``mpirun -n RANKS python3 -m ehd3d run SCENE --level LEVEL --out OUT`` in its own
+    process (so that its peak memory is its own), then its run.json as a dict (the one
+    launcher of ``ehd3d validate`` and ``ehd3d bench``).
+
+    ``extra``: more ``ehd3d run`` options (``--layer-solver``, ``--fluid-model``, ``--nu`` ...);
+    ``fields``: keep the VTX fields and PNGs (default: ``--no-fields --no-png``); ``reuse``:
+    return OUT's converged run.json without running. A run that leaves no run.json gives
+    ``converged: false`` and ``error`` with the exit status and the last ``error:`` line of its
+    stderr. Added keys: ``subprocess_wall_s`` (the launch's wall time), ``returncode``
+    (None when reused), ``command`` (the ``ehd3d run ...`` part) and, on failure,
+    ``stderr_tail`` (the last 2000 characters)."""
+    out = Path(out)
+    cmd = ["mpirun", "-n", str(ranks), sys.executable, "-m", "ehd3d", "run", str(scene), "--level", level,
+           "--out", str(out)] + ([] if fields else ["--no-fields", "--no-png"]) + [str(a) for a in extra]
     if reuse and (out / "run.json").exists():
         info = json.loads((out / "run.json").read_text())
         if info.get("converged"):
-            info["reused"] = True
+            info.update(reused=True, returncode=None, command=" ".join(cmd[3:]))
             return info
-    cmd = ["mpirun", "-n", str(ranks), sys.executable, "-m", "ehd3d", "run", str(scene), "--level", level,
-           "--out", str(out), "--no-fields", "--no-png", *extra]
-    print("validate:", " ".join(cmd[3:]), flush=True)
+    print(f"{tag}:", " ".join(cmd[3:]), flush=True)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, cwd=ROOT, text=True, capture_output=True)
+    info = None
     if (out / "run.json").exists():
-        info = json.loads((out / "run.json").read_text())
-    else:
+        try:
+            info = json.loads((out / "run.json").read_text())
+        except ValueError:
+            info = None
+    if info is None:
         err = r.stderr.strip()
         why = next((ln for ln in reversed(err.splitlines()) if ln.startswith("error:")), err[-500:])
         info = dict(converged=False, error=f"no run.json (exit {r.returncode}): {why}")
-    info["subprocess_wall_s"] = time.perf_counter() - t0
-    print(f"validate:   {'converged' if info.get('converged') else 'FAILED: ' + str(info.get('error'))} "
+    info.update(subprocess_wall_s=time.perf_counter() - t0, returncode=r.returncode, command=" ".join(cmd[3:]))
+    if r.returncode != 0 or not info.get("converged"):
+        info["stderr_tail"] = (r.stdout[-1000:] + r.stderr[-1000:]).strip()
+    print(f"{tag}:   {'converged' if info.get('converged') else 'FAILED: ' + str(info.get('error'))} "
           f"({info['subprocess_wall_s']:.1f} s)", flush=True)
     return info
+
+
+def _run(scene, level, out, ranks, extra=(), reuse=False):
+    return launch(scene, level, out, ranks, extra, tag="validate", reuse=reuse)
+
+
+def level_builds(scene_path, levels):
+    """How each level of a scene is built (geo.mesh.level_summary: counts, x grading, z map, edge
+    zone), level -> dict; an empty dict where the scene cannot be read."""
+    try:
+        import geo
+        from geo.mesh import level_summary
+        sc = geo.load(scene_path)
+        return {lv: level_summary(sc, lv) for lv in levels}
+    except (ImportError, ValueError, OSError) as exc:
+        print(f"validate: no level description for {scene_path}: {exc}", flush=True)
+        return {}
+
+
+# Why the levels are built as they are (docs/mesh-study.md has the measurements).
+LEVELS_WHY = (
+    "Levels double every cell count (nested meshes, refinement ratio 2 in every direction), so the observed "
+    "order and GCI apply. x: nodes equidistribute 1 + x_grading x (the layer's and the designed gap's slopes), "
+    "a fixed map, shortest cells where the profile varies fastest; the mesh study found x converged at second "
+    "order from the coarse level on. y: uniform cells across the gap (Q2 holds the parabola) and through the "
+    "layer (Q2; the study found y converged to 1e-4 of the gap with 1 to 2 cells). z (3D): the free side face "
+    "of the layer bulges and draws the flow into a zone a few Delta_max wide beside the side wall, and the "
+    "fluid's side-wall layer is as thin as the edge gap; the two-scale map puts geometric cells toward the "
+    "wall (z_grading) and near-uniform ones across the edge zone (Delta_max), and few in the centre, where "
+    "the span-wise variation is slow. With the earlier single geometric map the coarse and medium levels "
+    "did not resolve the edge zone (Table II: the gap changed by 2.7 % from nz = 8 to 16 and by 0.03 % "
+    "from 16 to 32), which made the observed order 0.73 and the GCI 4.9 %.")
 
 
 def gci(phi_levels):
@@ -133,7 +183,8 @@ def analyse(name, runs, levels):
                                  reused=bool(info.get("reused")),
                                  wall_s=info.get("wall_time_s"), dofs=info.get("dofs"),
                                  iterations=info.get("coupling", {}).get("iterations"),
-                                 peak_mb=(info.get("peak_rss_mb") or {}).get("sum"))
+                                 peak_mb=(info.get("peak_rss_mb") or {}).get("sum"),
+                                 fluid_model=info.get("fluid_model"), layer_solver=info.get("layer_solver"))
     if len(ok) < 2:
         res["error"] = f"only {len(ok)} level(s) converged"
         return res
@@ -223,6 +274,42 @@ def reused_note(results, stability):
     return "" if n == 0 else f" for this invocation, which reused {n} converged runs of an earlier one (their wall times are their own)"
 
 
+def _models(levels, key):
+    """The levels' fluid model or layer solver: one name if all agree, else per level."""
+    vals = [str(v.get(key) or "–") for v in levels.values()]
+    return vals[0] if len(set(vals)) == 1 else " / ".join(vals)
+
+
+def levels_table(results):
+    """Lines of the report's section on how each level was built (and why)."""
+    lines = ["", "## How each level was built", "", LEVELS_WHY, "",
+             "| scene | level | nx / ny_fluid / ny_solid / nz | x: grading, cell (mm) | z: map, wall cell (mm), "
+             "cells in edge zone / all | fluid model | layer solver | dofs (fluid + solid) | peak MB | wall (s) |",
+             "|" + "---|" * 10]
+    for r in results:
+        build = r.get("build") or {}
+        for lv, v in r["levels"].items():
+            b = build.get(lv)
+            if b is None:
+                counts = xs = zs = "–"
+            else:
+                c = b["counts"]
+                counts = " / ".join(str(c.get(k, "–")) for k in ("nx", "ny_fluid", "ny_solid", "nz"))
+                xs = f"{b['x']['grading']:g}, {b['x']['min_mm']:.3g}-{b['x']['max_mm']:.3g}"
+                z = b.get("z")
+                if z is None:
+                    zs = "– (2D)"
+                else:
+                    zone = "" if z.get("zone_mm") is None else f", zone {z['zone_mm']:.3g} mm"
+                    inz = "–" if z.get("cells_in_zone") is None else str(z["cells_in_zone"])
+                    zs = f"{z['map']} (z_grading {z['grading']:g}{zone}), {z['wall_mm']:.3g}, {inz} / {z['cells']}"
+            dofs = "–" if not v.get("dofs") else f"{v['dofs'].get('fluid')} + {v['dofs'].get('solid')}"
+            lines.append(f"| {r['scene']} | {lv} | {counts} | {xs} | {zs} | {v.get('fluid_model') or '–'} | "
+                         f"{v.get('layer_solver') or '–'} | {dofs} | {_fmt(v.get('peak_mb'), '{:.0f}')} | "
+                         f"{_fmt(v.get('wall_s'), '{:.1f}') if v.get('converged') else 'failed'} |")
+    return lines
+
+
 def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
     lines = ["# Validation: 3D and 2D references against the reduced model", "",
              f"Written by `python3 -m ehd3d validate` (levels {', '.join(levels)}, {ranks} MPI rank(s)); "
@@ -230,15 +317,16 @@ def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
              "midplane z = 0; `gap_ext` is the Richardson extrapolation of the three finest levels, GCI the "
              "fine-grid convergence index (Celik et al. 2008), relative.", "",
              "| scene | observed order | GCI max | reduced - 3D: max (at x) | L2 | within GCI? | span-wise at x = 0: centre, max dev. | "
-             "wall per level (s) | dofs finest (fluid + solid) | iterations | peak MB finest | reduced (ms) |",
-             "|" + "---|" * 12]
+             "wall per level (s) | dofs finest (fluid + solid) | iterations | peak MB finest | reduced (ms) | "
+             "fluid model | layer solver |",
+             "|" + "---|" * 14]
     for r in results:
         lv = r["levels"]
         walls = " / ".join(_fmt(lv[k]["wall_s"], "{:.1f}") if lv[k]["converged"] else "failed" for k in lv)
         its = " / ".join(str(lv[k]["iterations"]) if lv[k]["converged"] else "–" for k in lv)
         fin = lv[[k for k in lv if lv[k]["converged"]][-1]] if any(lv[k]["converged"] for k in lv) else None
         if "error" in r:
-            lines.append(f"| {r['scene']} | {r['error']} |" + " |" * 10)
+            lines.append(f"| {r['scene']} | {r['error']} |" + " |" * 12)
             continue
         p = "–" if r.get("p") is None else (f"{r['p']:.2f}" + (" (used 2)" if r.get("formal_order") else ""))
         gmax = r.get("gci_max")
@@ -248,7 +336,9 @@ def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
         dofs = "–" if fin is None else f"{fin['dofs']['fluid']} + {fin['dofs']['solid']}"
         lines.append(f"| {r['scene']} | {p} | {_fmt(gmax and 100 * gmax, '{:.3f} %')} | {r['diff_max']:.2e} "
                      f"({r['x_of_diff_max']:.2f}) | {r['diff_l2']:.2e} | {within} | {span} | {walls} | {dofs} | {its} | "
-                     f"{_fmt(fin and fin['peak_mb'], '{:.0f}')} | {_fmt(r.get('reduced_time_s') and 1e3 * r['reduced_time_s'], '{:.1f}')} |")
+                     f"{_fmt(fin and fin['peak_mb'], '{:.0f}')} | {_fmt(r.get('reduced_time_s') and 1e3 * r['reduced_time_s'], '{:.1f}')} | "
+                     f"{_models(lv, 'fluid_model')} | {_models(lv, 'layer_solver')} |")
+    lines += levels_table(results)
     lines += ["", "## Stability sweep: stiff and extreme cases", "",
               "Each case at the level(s) shown; with two levels, `mesh change` is the max change of the midplane gap "
               "between them (relative to the largest gap), the other numbers are the finer level's. `max strain` is the "
@@ -436,7 +526,9 @@ def _validate(args, scenes, out: Path, target: Path):
     for scene in scenes:
         name = scene.stem
         runs = {lv: (out / "runs" / f"{name}-{lv}", run(scene, lv, f"{name}-{lv}")) for lv in args.levels}
-        results.append(analyse(name, runs, args.levels))
+        res = analyse(name, runs, args.levels)
+        res["build"] = level_builds(scene, args.levels)
+        results.append(res)
     stability, sensitivity = [], []
     if not args.no_stability:
         for label, scene, levels, extra in STABILITY:

@@ -22,10 +22,23 @@ grading with the count.)
   smooth and cell sizes change gradually. Arc length
   sqrt(1 + (c xi')^2) was the alternative; its peak-to-floor ratio depends on
   the arbitrary scale c, whereas ``a`` states the ratio directly.
-* z: Z(t) = W (1 - exp(-c t)) / (1 - exp(-c)), c = ln(z_grading): the cell
-  size falls geometrically from z = 0 to z = W, the first-to-last ratio
-  tending to ``z_grading``. A full domain mirrors it about z = 0, which is a
-  node plane (the midplane gap is read there).
+* z: two length scales beside the side wall z = W (s = W - z the distance
+  from it). Nodes equidistribute the cell density
+  w(s) = 1 / (s + s_b) + 0.15 / (s + s_w), s_b = 2 zone, s_w = W / (z_grading - 1),
+  where ``zone`` is the side-edge zone's length (geo.mesh.edge_zone: the
+  layer's largest thickness Delta_max). The first part spreads the cells over
+  the zone of a few Delta_max in which the layer's free side face bulges and
+  the flow crowds into the bulged edge (cells ~ (s + s_b): nearly uniform
+  across the zone, growing toward the centre, where the span-wise variation is
+  slow); the second adds geometric cells next to the wall (cells ~ s + s_w)
+  for the fluid's side-wall layer (as thin as the edge gap) and the corners of
+  the free face. A fixed map, so levels stay nested. Without a zone the map is
+  the single geometric one, Z(t) = W (1 - exp(-c t)) / (1 - exp(-c)),
+  c = ln(z_grading) (first-to-last cell ratio tending to ``z_grading``): the
+  scenes used it until the mesh study of docs/mesh-study.md showed that it
+  leaves the edge zone unresolved at the coarse and medium levels. A full
+  domain mirrors the half about z = 0, which is a node plane (the midplane
+  gap is read there).
 
 Thin spots
 ----------
@@ -93,18 +106,49 @@ def uniform_nodes(mapping, n: int) -> np.ndarray:
     return np.asarray(mapping(np.arange(n + 1) / n), dtype=float)
 
 
-def z_nodes(W: float, nz: int, grading: float, symmetry: bool) -> np.ndarray:
-    """Node positions across the span: [0, W] (symmetry) or [-W, W] (2 nz cells), graded toward +-W."""
+def z_nodes(W: float, nz: int, grading: float, symmetry: bool, zone: float | None = None) -> np.ndarray:
+    """Node positions across the span: [0, W] (symmetry) or [-W, W] (2 nz cells), graded toward +-W.
+
+    ``zone`` None: the geometric map Z(t) = W (1 - exp(-c t)) / (1 - exp(-c)), c = ln(grading).
+    ``zone`` a length (the side-edge zone's scale, > 0): the two-scale map of :func:`z_density`."""
     nz = _count("nz", nz)
     if not (math.isfinite(W) and W > 0):
         raise ValueError(f"W must be a finite number > 0; got {W!r}")
     if not (math.isfinite(grading) and grading >= 1):
         raise ValueError(f"z_grading must be a finite number >= 1; got {grading!r}")
     t = np.arange(nz + 1) / nz
-    c = math.log(grading)
-    half = W * t if c == 0 else W * (1.0 - np.exp(-c * t)) / (1.0 - math.exp(-c))
+    if zone is not None:
+        if not (math.isfinite(zone) and zone > 0):
+            raise ValueError(f"the side-edge zone must be a finite length > 0; got {zone!r}")
+        half = W - _edge_map(W, grading, zone)(t)[::-1]
+    else:
+        c = math.log(grading)
+        half = W * t if c == 0 else W * (1.0 - np.exp(-c * t)) / (1.0 - math.exp(-c))
     half[0], half[-1] = 0.0, W
     return half if symmetry else np.concatenate([-half[:0:-1], half])
+
+
+EDGE_BULK = 2.0    # s_b = 2 zone: the bulk part's length scale (cells ~ (s + s_b) across the edge zone)
+EDGE_WALL = 0.15   # weight of the geometric wall part (cells ~ (s + s_w) / EDGE_WALL next to the wall)
+
+
+def z_density(s, W: float, grading: float, zone: float):
+    """Cells per unit length at distance s from the side wall (unnormalised), two scales:
+    w(s) = 1 / (s + s_b) + EDGE_WALL / (s + s_w), s_b = EDGE_BULK zone, s_w = W / (grading - 1)."""
+    sw = W / (grading - 1.0) if grading > 1 else math.inf
+    sb = EDGE_BULK * zone
+    s = np.asarray(s, dtype=float)
+    return 1.0 / (s + sb) + EDGE_WALL / (s + sw)
+
+
+def _edge_map(W, grading, zone, n_fine=20001):
+    """t in [0, 1] -> distance s from the side wall, equidistributing z_density (fixed: nested levels)."""
+    s0 = W / (grading - 1.0) if grading > 1 else W
+    s = np.concatenate([[0.0], np.geomspace(min(1e-4 * s0, 1e-6 * W), W, n_fine)])
+    w = z_density(s, W, grading, zone)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(s))])
+    cum /= cum[-1]
+    return lambda t: np.interp(t, cum, s)
 
 
 def _count(name, n):

@@ -16,7 +16,11 @@ Steps (gmsh on rank 0 only, then dolfinx distributes the mesh):
    layer, one along x) and recombined into quadrilaterals; fluid and solid
    share the interface edge, so the mesh is conforming with shared nodes.
 3. **3D**: the whole x-y mesh is extruded along z with one layer per cell
-   (``heights`` from the graded z nodes, ``recombine=True``: hexahedra).
+   (``heights`` from the z nodes, ``recombine=True``: hexahedra). The z nodes
+   come from the two-scale edge map of :func:`geo.layout.z_nodes`: cells spread
+   over the side-edge zone (a few Delta_max beside the side wall, where the
+   free side face bulges and the flow crowds into the bulged edge), geometric
+   ones next to the wall (``z_grading``), few in the centre (docs/mesh-study.md).
 4. **Tags**: cells by patch; boundary facets classified by the coordinates of
    their mesh nodes (constant x, y or z), ids from :mod:`geo.tags`.
 5. **dolfinx**: ``gmshio.model_to_mesh`` on rank 0, with the shared-facet
@@ -119,12 +123,7 @@ def build(scene, level: str | None = None, comm=None, msh_path=None) -> Geometry
     payload = None
     if comm.rank == 0:
         try:
-            des = scene.design()
-            kl = des.kappa * L
-            X = layout.x_map([lambda x: des.xi_at(x / kl), lambda x: np.interp(x / kl, des.x, des.gap)],
-                             -L, L, scene.mesh.x_grading)
-            x_nodes = layout.uniform_nodes(X, counts.nx)
-            x_nodes[0], x_nodes[-1] = -L, L
+            x_nodes = _x_nodes(scene, counts)
             payload = ("ok", x_nodes, exact(x_nodes), time.perf_counter() - t0)
         except ValueError as exc:
             payload = ("error", str(exc))
@@ -132,7 +131,7 @@ def build(scene, level: str | None = None, comm=None, msh_path=None) -> Geometry
     if payload[0] == "error":
         raise ValueError(payload[1])
     _, x_nodes, raw, t_design = payload
-    z = None if W is None else layout.z_nodes(W, counts.nz, scene.mesh.z_grading, scene.symmetry)
+    z = _z_nodes(scene, counts)
     meta = dict(scene=scene.to_dict(), case=scene.case.name, system=scene.case.system, level=level,
                 counts={k: v for k, v in vars(counts).items() if v is not None},
                 design=dict(beta=scene.beta, kappa=scene.kappa, p0_bar=scene.design().p0_bar,
@@ -143,7 +142,65 @@ def build(scene, level: str | None = None, comm=None, msh_path=None) -> Geometry
                          thin_floor=scene.mesh.thin_floor, comm=comm, exact=exact, msh_path=msh_path, meta=meta,
                          delta_max=scene.Delta_max * s)
     geom.info["timing"]["design_s"] = t_design
+    geom.info["level_summary"] = level_summary(scene, level)
     return geom
+
+
+def _x_nodes(scene, counts):
+    """x nodes (mm) of a level: the fixed grading map of the design (layout.x_map), exact ends."""
+    s = 1.0 / LENGTH_SCALE
+    des = scene.design()
+    L = scene.L * s
+    kl = des.kappa * L
+    X = layout.x_map([lambda x: des.xi_at(x / kl), lambda x: np.interp(x / kl, des.x, des.gap)],
+                     -L, L, scene.mesh.x_grading)
+    x_nodes = layout.uniform_nodes(X, counts.nx)
+    x_nodes[0], x_nodes[-1] = -L, L
+    return x_nodes
+
+
+def edge_zone(scene) -> float | None:
+    """The side-edge zone's length scale (mm) of the z map: the layer's largest thickness
+    Delta_max. The free side face of the layer bulges, and the flow it draws into the bulged
+    edge reaches a few Delta_max into the span (docs/mesh-study.md). None in 2D."""
+    if scene.W is None:
+        return None
+    return EDGE_ZONE_FACTOR * scene.Delta_max / LENGTH_SCALE
+
+
+EDGE_ZONE_FACTOR = 1.0
+
+
+def _z_nodes(scene, counts):
+    """z nodes (mm) of a level, None in 2D: layout.z_nodes with the scene's z_grading and the edge zone."""
+    if scene.W is None:
+        return None
+    return layout.z_nodes(scene.W / LENGTH_SCALE, counts.nz, scene.mesh.z_grading, scene.symmetry,
+                          zone=edge_zone(scene))
+
+
+def level_summary(scene, level: str | None = None) -> dict:
+    """How a level is built, without building it (numpy only): the cell counts, the x grading
+    (shortest and longest cell), the y distribution, and in 3D the z map (its wall cell, the
+    edge zone and how many cells lie in it). Lengths in mm."""
+    level = scene.mesh.level if level is None else level
+    c = scene.mesh.counts(level)
+    x = _x_nodes(scene, c)
+    dx = np.diff(x)
+    out = dict(level=level, counts={k: v for k, v in vars(c).items() if v is not None},
+               x=dict(grading=scene.mesh.x_grading, cells=int(dx.size), min_mm=float(dx.min()), max_mm=float(dx.max())),
+               y=dict(fluid=f"{c.ny_fluid} uniform cells across H", solid=f"{c.ny_solid} uniform cells through Delta(x)"))
+    z = _z_nodes(scene, c)
+    if z is not None:
+        W = float(z[-1])
+        dz = np.diff(z[z >= 0])
+        zone = edge_zone(scene)
+        s_mid = W - 0.5 * (z[z >= 0][1:] + z[z >= 0][:-1])
+        out["z"] = dict(grading=scene.mesh.z_grading, zone_mm=zone, cells=int(dz.size), wall_mm=float(dz[-1]),
+                        min_mm=float(dz.min()), max_mm=float(dz.max()),
+                        cells_in_zone=None if zone is None else int(np.count_nonzero(s_mid < layout.EDGE_BULK * zone)),
+                        map="geometric" if zone is None else "two-scale edge map")
+    return out
 
 
 def build_samples(x, delta, *, L: float, H: float, z=None, ny_fluid: int, ny_solid: int, thin_floor: float = 0.01,

@@ -1,6 +1,7 @@
 """The validation's grid-convergence analysis on manufactured level sequences
 (numpy only: runs on the host too)."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -128,3 +129,69 @@ def test_a_validation_with_a_failed_run_leaves_the_previous_report_and_keeps_its
     failed = tmp_path / "validation.failed"
     assert "manufactured failure" in (failed / "runs" / "fig3b-table1-2d-fine" / "run.json").read_text()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["validation", "validation.failed"]
+
+
+# -- the one launcher of `ehd3d validate` and `ehd3d bench` (subprocess replaced: no solver)
+def _fake_subprocess(monkeypatch, write=True, rc=0, stderr=""):
+    import subprocess
+
+    import ehd3d.validate as v
+    calls = []
+
+    def fake(cmd, cwd=None, text=None, capture_output=None):
+        calls.append(cmd)
+        out = Path(cmd[cmd.index("--out") + 1])
+        if write:
+            out.mkdir(parents=True, exist_ok=True)
+            x = np.linspace(-5, 5, 5)
+            (out / "gap_midplane.csv").write_text("x,gap_3d,gap_reduced\n" + "\n".join(f"{a},{2 - np.tanh(a)},{2 - np.tanh(a)}" for a in x) + "\n")
+            info = dict(converged=rc == 0, wall_time_s=1.0, dofs=dict(fluid=3, solid=4), coupling=dict(iterations=5),
+                        peak_rss_mb=dict(sum=10.0, max_rank=6.0), fluid_model="lubrication", layer_solver="direct",
+                        times_s=dict(mesh_s=0.1, setup_s=0.2, coupling_s=0.3, reduced_solve_s=1e-3),
+                        fluid_stats={}, layer_stats={}, gap_difference=dict(max=0.01))
+            (out / "run.json").write_text(json.dumps(info))
+        return subprocess.CompletedProcess(cmd, rc, "", stderr)
+
+    monkeypatch.setattr(v.subprocess, "run", fake)
+    return calls
+
+
+def test_launch_builds_the_command_and_reads_run_json(tmp_path, monkeypatch):
+    from ehd3d.validate import launch
+    calls = _fake_subprocess(monkeypatch)
+    info = launch(Path("scenes/a.toml"), "medium", tmp_path / "r", 2, ["--fluid-model", "lubrication"], tag="t")
+    cmd = calls[0]
+    assert cmd[:3] == ["mpirun", "-n", "2"] and cmd[4:7] == ["-m", "ehd3d", "run"]
+    assert cmd[cmd.index("--level") + 1] == "medium" and "--no-fields" in cmd and "--no-png" in cmd
+    assert cmd[-2:] == ["--fluid-model", "lubrication"]
+    assert info["converged"] and info["returncode"] == 0 and info["fluid_model"] == "lubrication"
+    assert info["subprocess_wall_s"] >= 0 and "stderr_tail" not in info
+    # reuse: a converged run.json is returned without a launch
+    again = launch(Path("scenes/a.toml"), "medium", tmp_path / "r", 2, reuse=True)
+    assert again["reused"] and again["returncode"] is None and len(calls) == 1
+    # fields kept on request
+    launch(Path("scenes/a.toml"), "fine", tmp_path / "s", 1, fields=True)
+    assert "--no-fields" not in calls[-1]
+
+
+def test_launch_without_run_json_says_why(tmp_path, monkeypatch):
+    from ehd3d.validate import launch
+    _fake_subprocess(monkeypatch, write=False, rc=2, stderr="noise\nerror: scene x: [mesh] nz must be >= 1\n")
+    info = launch(Path("scenes/a.toml"), "coarse", tmp_path / "r", 2)
+    assert not info["converged"] and info["returncode"] == 2
+    assert info["error"] == "no run.json (exit 2): error: scene x: [mesh] nz must be >= 1"
+    assert "noise" in info["stderr_tail"]
+
+
+def test_bench_runs_through_the_launcher(tmp_path, monkeypatch):
+    from ehd3d.bench import run_levels
+    calls = _fake_subprocess(monkeypatch)
+    rows = run_levels(Path("scenes/a.toml"), ["coarse", "medium"], 2, tmp_path, ("direct", "iterative"),
+                      ["--fluid-model", "lubrication"])
+    assert len(rows) == 4 and not any(r["failed"] for r in rows)
+    assert [c[c.index("--layer-solver") + 1] for c in calls] == ["direct", "iterative"] * 2
+    assert all(c[c.index("--fluid-model") + 1] == "lubrication" for c in calls)
+    assert rows[0]["gap_vs_finest"] == 0.0 and rows[0]["peak_mb"] == 10.0
+    _fake_subprocess(monkeypatch, write=False, rc=1)
+    bad = run_levels(Path("scenes/a.toml"), ["coarse"], 2, tmp_path / "b")
+    assert bad[0]["failed"] and "no run.json" in bad[0]["error"]

@@ -21,11 +21,27 @@ def _record(name, level):
     return json.loads((ROOT / "validation" / "runs" / f"{name}-{level}" / "run.json").read_text())
 
 
+def _scene_as_run(name, rec):
+    """The scene file with the record's [mesh] counts (the counts the record was run with:
+    the committed records may predate a change of the scenes' levels)."""
+    import tomllib
+
+    from geo.scene import from_dict
+    data = tomllib.loads((ROOT / "scenes" / f"{name}.toml").read_text())
+    data["mesh"]["coarse"] = dict(rec["scene"]["mesh"]["coarse"])
+    return from_dict(data, source=f"{name} as run")
+
+
+# the 3D scenes' coarse counts before the mesh study (docs/mesh-study.md), which the bench
+# measurements below were made with
+OLD_3D = dict(scene=dict(mesh=dict(coarse=dict(nx=20, ny_fluid=1, ny_solid=2, nz=4))))
+
+
 @pytest.mark.parametrize("name", ["fig3b-table1-2d", "fig3b-table1-wL", "fig6a-table2-wL10"])
 @pytest.mark.parametrize("level", LEVELS)
 def test_unknowns_are_those_dolfinx_built(name, level):
     rec = _record(name, level)
-    d = resources.dofs(geo.load(ROOT / "scenes" / f"{name}.toml"), level)
+    d = resources.dofs(_scene_as_run(name, rec), level)
     assert (d["fluid"], d["solid"]) == (rec["dofs"]["fluid"], rec["dofs"]["solid"])
     assert d["cells_fluid"] + d["cells_solid"] == rec["cells"]["total"]
 
@@ -34,7 +50,7 @@ def test_unknowns_are_those_dolfinx_built(name, level):
 @pytest.mark.parametrize("level", LEVELS)
 def test_memory_estimate_is_within_30_percent_of_the_measured_peak(name, level):
     rec = _record(name, level)
-    est = resources.solve_estimate_mb(geo.load(ROOT / "scenes" / f"{name}.toml"), level, ranks=rec["ranks"],
+    est = resources.solve_estimate_mb(_scene_as_run(name, rec), level, ranks=rec["ranks"],
                                       layer_solver=rec.get("layer_solver", "direct"))  # the records before it: LU
     assert est == pytest.approx(rec["peak_rss_mb"]["sum"], rel=0.3)
 
@@ -43,7 +59,7 @@ def test_a_level_above_the_limit_is_refused_with_the_estimate(monkeypatch):
     s = geo.load(ROOT / "scenes" / "fig3b-table1-wL.toml")
     monkeypatch.setenv(resources.ENV_LIMIT, "20")
     assert resources.check(s, "fine", ranks=2) == pytest.approx(resources.solve_estimate_mb(s, "fine", 2))
-    with pytest.raises(ValueError, match=r"level finer .* needs about 6\d GB to solve on 2 rank\(s\) with the "
+    with pytest.raises(ValueError, match=r"level finer .* needs about 8\d(\.\d)? GB to solve on 2 rank\(s\) with the "
                                          r"iterative layer solver and the navier-stokes fluid, above the limit of "
                                          r"20 GB \(EHD_MEMORY_LIMIT_GB\)"):
         resources.check(s, "finer", ranks=2)
@@ -83,8 +99,9 @@ def test_auto_layer_solver_is_the_direct_one_where_it_fits(monkeypatch):
 def test_iterative_layer_estimate_is_linear_and_within_30_percent_of_the_measured_peaks():
     """Measured (ehd3d bench, 2 ranks, fig3b W = L, --no-fields --no-png): iterative layer
     with the Navier-Stokes fluid 0.92 and 6.3 GB on the medium and fine levels, with the
-    lubrication film 0.76 and 3.37 GB; direct layer with the film 1.03 and 8.38 GB."""
-    s = geo.load(ROOT / "scenes" / "fig3b-table1-wL.toml")
+    lubrication film 0.76 and 3.37 GB; direct layer with the film 1.03 and 8.38 GB (the
+    counts of then: coarse nx 20, ny_fluid 1, ny_solid 2, nz 4)."""
+    s = _scene_as_run("fig3b-table1-wL", OLD_3D)
     measured = {("medium", "iterative", "navier-stokes"): 921, ("fine", "iterative", "navier-stokes"): 6317,
                 ("medium", "iterative", "lubrication"): 761, ("fine", "iterative", "lubrication"): 3374,
                 ("medium", "direct", "lubrication"): 1034, ("fine", "direct", "lubrication"): 8375}
