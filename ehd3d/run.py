@@ -4,7 +4,10 @@ Outputs (only what the scene asks for):
 
 * ``gap_midplane.csv``: columns ``x`` (the reduced model's x = x*/(kappa L), in
   [-1/kappa, 1/kappa]), ``gap_3d`` (at z = 0 in 3D), ``gap_reduced`` (ehd_reduced
-  on the same xi, b and p0_bar);
+  on the same xi, b and p0_bar: the paper's Winkler layer) and ``gap_extended`` (the
+  extended layer of ehd_reduced.extended with the run's nu, layer ends and sides; absent
+  at nu = 1/2); run.json ``gap_difference`` and ``gap_difference_extended`` hold their
+  max and L2 differences from the reference, ``extended_model`` its settings and time;
 * ``gap_spanwise.csv`` (3D, ``[output] spanwise``): ``z`` (z*/L), ``gap_3d`` at x = 0;
 * ``run.json``: the resolved scene, versions, git commit, ranks, dofs, cells,
   coupling history, time per phase, wall time, peak memory, converged;
@@ -181,6 +184,20 @@ class RunConfig:
         import ehd_reduced as er
         kw = self.reduced_inputs()
         return er.solve(kw.pop("xi"), kw.pop("b_over_H"), **kw), self.pressure_scale_Pa
+
+    def extended(self):
+        """The extended layer model (ehd_reduced.extended: the layer's plane-strain elasticity with
+        its end conditions and, in 3D, its cross-section with the side condition) on the run's
+        layer, slip, material, flow, ends and sides: an ExtendedResult; None at nu = 1/2 (the
+        extended layer is a displacement form, nu < 1/2)."""
+        if self.nu >= 0.5:
+            return None
+        from ehd_reduced.extended import solve_extended
+        kw = self.reduced_inputs()
+        width = float("inf") if self.dimension == 2 else self.W / self.L
+        return solve_extended(kw.pop("xi"), kw.pop("b_over_H"), beta=self.beta, nu=self.nu, ends=self.layer_ends,
+                              width=width, sides=self.layer_sides if self.dimension == 3 else None,
+                              estimate=False, **kw)
 
     def to_dict(self) -> dict:
         """The JSON-able record (every field but the scene and design objects, which run.json
@@ -420,7 +437,7 @@ def _solve(config: RunConfig, out: Path, comm, log, times, t_start):
         info["pressure_drop_Pa"] = result.p_in - phys.p0
         info["pressure_drop_reduced_Pa"] = float(red.pressure_drop) * pscale
         t0 = time.perf_counter()
-        _write_outputs(scene, pb, result, red, out, info, comm)
+        _write_outputs(scene, pb, result, red, out, info, comm, _extended(config, info))
         times["output_s"] = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     info["peak_rss_mb"] = dict(max_rank=comm.allreduce(rss, op=MPI.MAX), sum=comm.allreduce(rss, op=MPI.SUM))
@@ -473,7 +490,21 @@ def _layer_strain(pb, comm):
         return dict(max=None, error=f"{type(exc).__name__}: {exc}")
 
 
-def _write_outputs(scene, pb, result, red, out: Path, info, comm):
+def _extended(config, info):
+    """The extended layer model's solution for the run, or None (its reason in info): a
+    comparison, never the reason a run fails."""
+    try:
+        ext = config.extended()
+    except Exception as exc:
+        info["extended_model"] = dict(error=f"{type(exc).__name__}: {exc}")
+        return None
+    info["extended_model"] = None if ext is None else dict(ext.layer_model, solve_time_s=ext.wall_time_s)
+    if ext is None:
+        info["extended_model"] = dict(error="nu = 1/2: the extended layer needs nu < 1/2")
+    return ext
+
+
+def _write_outputs(scene, pb, result, red, out: Path, info, comm, ext=None):
     H = pb.phys.H
     kL = scene.kappa * pb.phys.L
     x_if, d_if = result.x_if, result.d_if
@@ -491,8 +522,16 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm):
     gr = red.gap_at(np.clip(xm, red.x[0], red.x[-1]))
     info["gap_difference"] = dict(max=float(np.abs(gm - gr).max()),
                                   l2=float(np.sqrt(np.trapezoid((gm - gr) ** 2, xm) / (xm[-1] - xm[0]))))
+    cols, vals = ["x", "gap_3d", "gap_reduced"], [xm, gm, gr]
+    ge = None
+    if ext is not None:
+        ge = ext.gap_at(np.clip(xm, ext.x[0], ext.x[-1]))
+        info["gap_difference_extended"] = dict(
+            max=float(np.abs(gm - ge).max()), l2=float(np.sqrt(np.trapezoid((gm - ge) ** 2, xm) / (xm[-1] - xm[0]))))
+        cols.append("gap_extended")
+        vals.append(ge)
     if comm.rank == 0:
-        _csv(out / "gap_midplane.csv", ["x", "gap_3d", "gap_reduced"], [xm, gm, gr])
+        _csv(out / "gap_midplane.csv", cols, vals)
     if pb.tdim == 3 and scene.output.spanwise:
         xs0 = x_if[np.argmin(np.abs(x_if[:, 0])), 0]
         col = np.abs(x_if[:, 0] - xs0) < 1e-9
@@ -504,7 +543,7 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm):
     if scene.output.fields:
         _write_fields(pb, out, comm)
     if scene.output.png and comm.rank == 0:
-        _gap_png(out / "gap.png", xm, gm, gr, scene, info)
+        _gap_png(out / "gap.png", xm, gm, gr, scene, info, ge)
     if scene.output.png:
         _layer_png(pb, out / "layer.png", comm)
 
@@ -570,7 +609,7 @@ def _nodal(msh, f):
     return vals
 
 
-def _gap_png(path: Path, xm, gm, gr, scene, info):
+def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     fig = Figure(figsize=(7.0, 4.6))
@@ -578,13 +617,18 @@ def _gap_png(path: Path, xm, gm, gr, scene, info):
     ax, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw=dict(height_ratios=[3, 1]))
     label3 = ("2D reference" if scene.dimension == 2 else "3D reference (z = 0)") + f", {info['fluid_model']}"
     ax.plot(xm, gm, "o-", ms=3, label=label3)
-    ax.plot(xm, gr, "k--", label="reduced model")
+    ax.plot(xm, gr, "k--", label="reduced model (Winkler layer, the paper's)")
+    if ge is not None:
+        ax.plot(xm, ge, "C2-", lw=1.2, label="reduced model, extended layer")
     ax.axhline(1.0, color="0.7", lw=0.8)
     ax.set_ylabel("gap  $1 - \\phi_0 h/\\gamma$")
     ax.legend()
     ax.set_title(f"{Path(info['scene_file']).stem}, level {info['level']}: max |difference| "
                  f"{info['gap_difference']['max']:.2e}")
-    ax2.plot(xm, gm - gr, "C3.-", ms=3)
+    ax2.plot(xm, gm - gr, "k.-", ms=3, label="reference - Winkler")
+    if ge is not None:
+        ax2.plot(xm, gm - ge, "C2.-", ms=3, label="reference - extended")
+        ax2.legend(fontsize=7)
     ax2.set_ylabel("difference")
     ax2.set_xlabel("x = x*/(kappa L)")
     ax2.axhline(0.0, color="0.7", lw=0.8)

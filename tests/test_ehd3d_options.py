@@ -132,7 +132,9 @@ def test_layer_sides_from_the_command_line(run_cli, tmp_path):
     z, g = clamped["span"][:, 0], clamped["span"][:, 1]
     assert z[-1] == pytest.approx(0.1)  # z / L at the side face
     assert g[-1] == pytest.approx(1.0, abs=1e-11)
-    assert g[:-1].min() > 1.4  # and only there (at x = 0: 1.93 mid-span, 1.50 one cell from the side)
+    # and only there: at x = 0, 1.97 mid-span, 1.33 one cell (0.15 mm) from the side on the
+    # two-scale z map of the scenes' levels
+    assert g[:-1].min() > 1.2 and g[0] > 1.9
     span = rollers["span"][:, 1]
     assert span.max() - span.min() < 1e-5 * scale  # plane strain: flat in z (measured 7e-7)
 
@@ -147,8 +149,9 @@ def test_memory_limit_decides_what_auto_layer_solver_picks(run_cli, tmp_path):
     choice, not the answer, is tested here)."""
     import geo
     from geo import resources
-    text = SCENE_3D.read_text()
-    for old, new in (("ny_solid = 2", "ny_solid = 8"), ("tolerance = 1e-8", "tolerance = 1e-4"),
+    import re
+    text = re.sub(r"(?m)^ny_solid = \d+", "ny_solid = 8", SCENE_3D.read_text(), count=1)
+    for old, new in (("ny_solid = 8", "ny_solid = 8"), ("tolerance = 1e-8", "tolerance = 1e-4"),
                      ('layer_solver = "auto"', 'layer_solver = "auto"\nlayer_rtol = 1e-6')):
         assert old in text
         text = text.replace(old, new, 1)

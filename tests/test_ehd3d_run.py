@@ -35,15 +35,20 @@ def test_2d_scene_runs_and_writes_its_outputs(tmp_path):
         assert "gap_spanwise.csv" not in names  # 2D: nothing span-wise
         with open(out / "gap_midplane.csv") as f:
             rows = list(csv.DictReader(f))
-        assert list(rows[0]) == ["x", "gap_3d", "gap_reduced"]
+        assert list(rows[0]) == ["x", "gap_3d", "gap_reduced", "gap_extended"]
         x = np.array([float(r["x"]) for r in rows])
         g3 = np.array([float(r["gap_3d"]) for r in rows])
         gr = np.array([float(r["gap_reduced"]) for r in rows])
+        ge = np.array([float(r["gap_extended"]) for r in rows])
         assert x[0] == pytest.approx(-5) and x[-1] == pytest.approx(5)
         assert np.abs(g3 - gr).max() < 0.05  # coarse level; the validation bounds it properly
+        # the extended layer (end conditions included) follows the 2D reference closer than Winkler
+        assert np.abs(g3 - ge).max() < 0.5 * np.abs(g3 - gr).max()
         saved = json.loads((out / "run.json").read_text())
         for key in ("scene", "versions", "git_commit", "dofs", "cells", "times_s", "wall_time_s", "peak_rss_mb"):
             assert key in saved
+        assert saved["extended_model"]["nu"] == 0.46 and saved["extended_model"]["ends"] == "rollers"
+        assert saved["gap_difference_extended"]["max"] == pytest.approx(np.abs(g3 - ge).max(), rel=1e-9)
         assert saved["versions"]["dolfinx"].startswith("0.9")
         cfg = saved["config"]  # the resolved configuration the run used
         assert (cfg["level"], cfg["dimension"], cfg["layer_solver"], cfg["layer_solver_setting"]) == \
