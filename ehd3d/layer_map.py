@@ -22,7 +22,6 @@ import csv
 import math
 import re
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -34,24 +33,6 @@ WIDTHS = (1.0, 0.3, 0.1, 0.03)
 Z_GRADING = {1.0: 1000.0, 0.3: 100.0, 0.1: 30.0, 0.03: 10.0}  # as the scenes grade toward the side walls
 BASES_3D = ("fig3b-table1-wL", "fig3b-table2-wL")
 SIDES = ("free", "clamped")
-
-
-def extended_for(scene, nu=None, ends=None, sides=None):
-    """The extended model's midplane gap for a scene (its design, material and boundary
-    conditions, with the run's nu, layer ends and sides overrides): an ExtendedResult."""
-    from ehd_reduced.extended import solve_extended
-    d = scene.design()
-    sysm = scene.system
-    nu2 = sysm.nu if nu is None else float(nu)
-
-    def confined(n):
-        return (1 - n) / ((1 + n) * (1 - 2 * n))
-    phi0 = d.phi0 * confined(sysm.nu) / confined(nu2)
-    width = math.inf if scene.dimension == 2 else scene.W / scene.L
-    return solve_extended(d.xi_at, d.b_over_H_at, gamma=d.gamma, kappa=d.kappa, phi0=phi0, p0_bar=d.p0_bar,
-                          beta=d.beta, nu=nu2, ends=ends or scene.boundary.layer_ends, width=width,
-                          sides=(sides or scene.boundary.layer_sides) if scene.dimension == 3 else None,
-                          x=d.x, estimate=False)
 
 
 def _variant(base: Path, width: float, dest: Path) -> Path:
@@ -80,13 +61,17 @@ def points(work: Path):
     return out
 
 
-def _errors(run_dir: Path, ext):
+def _errors(run_dir: Path):
+    """(Winkler, extended) max |gap - reference| / max reference gap from a run's gap_midplane.csv
+    (ehd3d run writes both models' gaps beside its own)."""
     rows = list(csv.DictReader(open(run_dir / "gap_midplane.csv")))
-    x = np.array([float(r["x"]) for r in rows])
+    if "gap_extended" not in rows[0]:
+        raise RuntimeError(f"{run_dir}: gap_midplane.csv has no gap_extended column (an older ehd3d run?)")
     ref = np.array([float(r["gap_3d"]) for r in rows])
     win = np.array([float(r["gap_reduced"]) for r in rows])
+    ext = np.array([float(r["gap_extended"]) for r in rows])
     scale = float(np.abs(ref).max())
-    return float(np.abs(win - ref).max() / scale), float(np.abs(ext.gap_at(x) - ref).max() / scale)
+    return float(np.abs(win - ref).max() / scale), float(np.abs(ext - ref).max() / scale)
 
 
 def build(work: Path, ranks: int, reuse: bool):
@@ -99,10 +84,7 @@ def build(work: Path, ranks: int, reuse: bool):
         if not info.get("converged"):
             raise RuntimeError(f"layer-map: the reference run {name} failed: {info.get('error')}")
         scene = load(path)
-        t0 = time.perf_counter()
-        ext = extended_for(scene, **ov)
-        t_ext = time.perf_counter() - t0
-        win, exe = _errors(work / "runs" / name, ext)
+        win, exe = _errors(work / "runs" / name)
         d = scene.design()
         nu = ov.get("nu", scene.system.nu)
         rows.append(dict(point=name, dimension=scene.dimension, level=level, nu=nu,
@@ -110,7 +92,8 @@ def build(work: Path, ranks: int, reuse: bool):
                          sides=ov.get("sides", "") if scene.dimension == 3 else "",
                          beta_over_kappa=d.beta / d.kappa, Pi=(d.beta / d.kappa) ** 2 / (1 - 2 * nu),
                          delta_over_W=(d.beta / (scene.W / scene.L)) if scene.dimension == 3 else 0.0,
-                         error_winkler=win, error_extended=exe, extended_ms=1e3 * t_ext,
+                         error_winkler=win, error_extended=exe,
+                         extended_ms=1e3 * info["extended_model"]["solve_time_s"],
                          reference_wall_s=info.get("wall_time_s")))
     return rows
 
