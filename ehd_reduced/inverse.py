@@ -398,8 +398,15 @@ def _layer_reason_b(g, p_of, a0, p0_raw, g_out):
 
 
 def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1e-3, regularize=True, accept=(),
-              tol=1e-6, interp="pchip", max_memory=None) -> DesignResult:
+              tol=None, interp="pchip", max_memory=None, layer="winkler", **layer_options) -> DesignResult:
     """Inverse problem B: the layer profile xi (with beta, phi0, p0_bar) that gives a target gap.
+
+    ``layer="winkler"`` (the default) is the paper's layer and everything below.
+    ``layer="extended"``: the layer whose extended-model gap (:mod:`ehd_reduced.extended`:
+    plane-strain elasticity with end conditions, at finite width its cross-section) meets the
+    target, by :func:`ehd_reduced.extended.inverse_b_extended`; it takes ``nu`` (required),
+    ``ends``, ``width``, ``sides``, ``max_iter``, ``smooth`` and the layer mesh as keywords, and
+    ``tol`` defaults to 1e-2 there (the extended model's own accuracy).
 
     Parameters
     ----------
@@ -429,6 +436,17 @@ def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1
     -------
     DesignResult with ``beta`` and ``phi0`` rescaled so that max xi = 1.
     """
+    if layer != "winkler":
+        from . import extended
+        if layer not in extended.LAYER_MODELS:
+            raise ValueError(f"layer must be one of {', '.join(map(repr, extended.LAYER_MODELS))}; got {layer!r}")
+        return extended.inverse_b_extended(gap, b_over_H, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=x,
+                                           xi_floor=xi_floor, regularize=regularize, accept=accept, interp=interp,
+                                           **({} if tol is None else {"tol": tol}), **layer_options)
+    if layer_options:
+        raise ValueError(f"{', '.join(sorted(layer_options))}: not an option of inverse_b with layer='winkler' "
+                         "(nu, ends, width, sides are the extended layer's: layer='extended')")
+    tol = 1e-6 if tol is None else tol
     gamma = v.positive("gamma", gamma)
     kappa = v.kappa(kappa)
     phi0 = v.positive("phi0", phi0)

@@ -246,3 +246,34 @@ def test_extended_inverse_b_refuses_what_the_layer_cannot_make():
         inverse_b_extended(target, 0.0, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0 * 0.02 / c.beta, beta=0.02,
                            nu=0.49, tol=1e-3, max_iter=6)
     assert abs(err.value.x) < 1.0 and err.value.miss > 1e-3
+
+
+def test_layer_argument_of_solve_and_inverse_b():
+    """layer="winkler" is the default path to the last digit; layer="extended" is the extended
+    model; the Winkler path refuses the extended model's options and vice versa, by name."""
+    import ehd_reduced as er
+    c = cases.run("fig3b", "table2")
+    kw = dict(gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar)
+    default = er.solve(c.xi_at, 0.0, **kw)
+    winkler = er.solve(c.xi_at, 0.0, layer="winkler", **kw)
+    assert np.array_equal(default.p, winkler.p) and np.array_equal(default.gap, winkler.gap)
+    ext = er.solve(c.xi_at, 0.0, layer="extended", nu=0.49, beta=c.beta, **kw)
+    assert isinstance(ext, er.ExtendedResult) and ext.layer_model["nu"] == 0.49
+    direct = solve_extended(c.xi_at, 0.0, nu=0.49, beta=c.beta, **kw)
+    np.testing.assert_array_equal(ext.gap, direct.gap)
+    with pytest.raises(ValueError, match="layer must be one of"):
+        er.solve(c.xi_at, 0.0, layer="pasternak", **kw)
+    with pytest.raises(ValueError, match="nu is required"):
+        er.solve(c.xi_at, 0.0, layer="extended", beta=c.beta, **kw)
+    with pytest.raises(ValueError, match="method: not an option of layer='extended'"):
+        er.solve(c.xi_at, 0.0, layer="extended", nu=0.49, beta=c.beta, method="chebyshev", **kw)
+    with pytest.raises(ValueError, match="unknown option"):
+        er.solve(c.xi_at, 0.0, nu=0.49, **kw)
+    dkw = dict(gamma=c.gamma, kappa=c.kappa, phi0=c.phi0 * 0.02 / c.beta, beta=0.02, x=c.x)
+    d0 = er.inverse_b(c.gap_target, 0.0, **dkw)
+    d1 = er.inverse_b(c.gap_target, 0.0, layer="winkler", **dkw)
+    assert np.array_equal(d0.xi, d1.xi) and d0.beta == d1.beta and d0.p0_bar == d1.p0_bar
+    with pytest.raises(ValueError, match="not an option of inverse_b with layer='winkler'"):
+        er.inverse_b(c.gap_target, 0.0, nu=0.49, **dkw)
+    de = er.inverse_b(c.gap_target, 0.0, layer="extended", nu=0.49, **dkw)
+    assert de.tol == 1e-2 and de.target_error <= 1e-2 * np.abs(de.gap_target).max()
