@@ -7,6 +7,16 @@ Commands
     print a summary, or with ``--json`` one JSON object (the case's groups,
     regularisation steps, pressure drop and arrays x, xi, b_over_H, gap,
     gap_target, p, shear_bottom).
+``design ... --layer-model extended [--width W|inf] [--sides free|clamped|rollers] [--ends rollers|free|clamped] [--nu F]``
+    The case's layer designed for its target with the extended layer model
+    (:func:`ehd_reduced.extended.inverse_b_extended`), from the system's starting
+    thickness; the summary adds the model's settings and the design's error.
+``predict --case NAME [--system ...] [--layer-model winkler|extended] [--width W|inf] [--sides ...] [--ends ...] [--nu F] [--json] [-o FILE]``
+    The midplane gap of the case's paper design (the Winkler inverse-B layer) under
+    the chosen layer model: keys x, gap, solve_time_s, layer_model and its settings.
+    ``--width`` is W / L (the channel's half-width over L; inf: the 2D slit, the
+    default), ``--sides`` the layer's side faces (ignored for inf), ``--ends`` its end
+    faces (rollers by default, as in the scenes), ``--nu`` overrides the system's.
 ``solve --xi EXPR --b EXPR --phi0 F --p0-bar F [--gamma F] [--kappa F] [--n N] [--method M] [--json] [-o FILE]``
     The forward problem for a layer profile xi(x) and slip b/H(x) given as
     formulas in x (numbers, ``x``, ``+ - * / **``, ``pi``, ``e`` and the
@@ -192,6 +202,10 @@ def _extremes(label, x, y, fmt="{:.4g}"):
 def _cmd_design(args) -> int:
     if args.output is not None:
         check_output_path(args.output, "-o")
+    if args.layer_model == "extended":
+        if args.n is not None:
+            raise _CliError("--n: the extended design runs on the case's 1001-point grid")
+        return _design_extended(args)
     if args.n is not None:  # the grid itself is allocated here, so check before it is
         memory.check(f"design --case {args.case} on {args.n} points", memory.estimate_inverse("B", args.n))
     x = None if args.n is None else np.linspace(-1.0 / cases.KAPPA, 1.0 / cases.KAPPA, args.n)
@@ -215,6 +229,102 @@ def _cmd_design(args) -> int:
              f"  pressure drop = {res.forward.pressure_drop:.6g}",
              f"  gap target error = {err:.3g}" if err is not None else "  gap target: none (forward case)",
              f"  solver: {res.forward.method}, {res.forward.message}"]
+    _emit(args, d, "\n".join(lines))
+    return 0
+
+
+def _width_arg(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0 or inf (W / L); got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 or inf (W / L); got {text!r}")
+    return v
+
+
+def _layer_settings(args, system):
+    nu = system.nu if args.nu is None else args.nu
+    return dict(nu=nu, ends=args.ends, width=args.width, sides=args.sides if math.isfinite(args.width) else None)
+
+
+def _json_settings(settings):
+    """JSON has no infinity: the slit's width is written "inf"."""
+    w = settings.get("width")
+    return dict(settings, width="inf") if w is not None and not math.isfinite(w) else settings
+
+
+def _cmd_predict(args) -> int:
+    from . import params
+    from .forward import solve
+    if args.output is not None:
+        check_output_path(args.output, "-o")
+    res = cases.run(args.case, args.system)
+    sysm = params.system(args.system)
+    t0 = time.perf_counter()
+    kw = dict(gamma=res.gamma, kappa=res.kappa, phi0=res.phi0, p0_bar=res.p0_bar, x=res.x)
+    if args.nu is not None and args.nu != sysm.nu:  # the material changes lambda + 2G and so phi0
+        def confined(n):
+            return (1 - n) / ((1 + n) * (1 - 2 * n))
+        kw["phi0"] = res.phi0 * confined(sysm.nu) / confined(args.nu)
+    settings = _layer_settings(args, sysm)
+    if args.layer_model == "winkler":
+        r = solve(res.xi_at, res.b_over_H_at, **kw)
+        settings = dict(nu=settings["nu"], note="the Winkler layer has no thickness, end or side effects")
+    else:
+        r = solve(res.xi_at, res.b_over_H_at, layer="extended", beta=res.beta, **settings, **kw)
+    wall = time.perf_counter() - t0
+    d = dict(case=res.name, system=args.system, layer_model=args.layer_model, settings=_json_settings(settings),
+             x=r.x, gap=r.gap, p=r.p, solve_time_s=wall, pressure_drop=r.pressure_drop,
+             beta=res.beta, phi0=kw["phi0"], p0_bar=res.p0_bar, message=r.message)
+    w = "inf (2D slit)" if not math.isfinite(args.width) else f"{args.width:g}, {args.sides} sides"
+    lines = [f"case {res.name} (system {args.system}), its paper design under the {args.layer_model} layer",
+             f"  nu = {settings['nu']:g}" + (f", ends {args.ends}, W / L = {w}" if args.layer_model == "extended" else ""),
+             _extremes("midplane gap", r.x, r.gap),
+             f"  gap at the inlet {r.gap[0]:.5g}, at x = 0 {np.interp(0.0, r.x, r.gap):.5g}, at the outlet {r.gap[-1]:.5g}",
+             f"  pressure drop = {r.pressure_drop:.6g}",
+             f"  solve time {1e3 * wall:.1f} ms ({r.message})"]
+    _emit(args, d, "\n".join(lines))
+    return 0
+
+
+def _design_extended(args) -> int:
+    from . import params
+    from .extended import inverse_b_extended
+    res = cases.run(args.case, args.system)
+    if res.gap_target is None or args.case in ("fig4a", "fig5a"):
+        raise _CliError(f"case {args.case} has no layer design for its gap (it is a forward or slip case); "
+                        "--layer-model extended designs fig2b, fig3b, fig4b, fig5b, fig6a, fig6b")
+    sysm = params.system(args.system)
+    settings = _layer_settings(args, sysm)
+    start = sysm.dimensionless()
+    phi0 = start.phi0
+    if settings["nu"] != sysm.nu:
+        def confined(n):
+            return (1 - n) / ((1 + n) * (1 - 2 * n))
+        phi0 *= confined(sysm.nu) / confined(settings["nu"])
+    t0 = time.perf_counter()
+    des = inverse_b_extended(res.gap_target, res.b_over_H_at, gamma=start.gamma, kappa=start.kappa, phi0=phi0,
+                             beta=start.beta, x=res.x, **settings)
+    wall = time.perf_counter() - t0
+    scale = float(np.abs(des.gap_target).max())
+    d = dict(case=res.name, system=args.system, layer_model="extended", settings=_json_settings(settings),
+             beta=des.beta,
+             phi0=des.phi0, p0_bar=des.p0_bar, gamma=des.gamma, kappa=des.kappa,
+             regularisation=list(des.regularisation), target_error=des.target_error,
+             relative_error=des.target_error / scale, tol=des.tol, design_time_s=wall, x=des.x, xi=des.xi,
+             b_over_H=des.b_over_H, gap=des.gap, gap_target=des.gap_target,
+             paper_design=dict(beta=res.beta, p0_bar=res.p0_bar, xi=res.xi))
+    lines = [f"case {res.name}: {res.title} (system {args.system}), layer designed with the extended layer model",
+             f"  nu = {settings['nu']:g}, ends {args.ends}, W / L = "
+             + ("inf (2D slit)" if settings["sides"] is None else f"{args.width:g}, {args.sides} sides"),
+             f"  beta = {des.beta:.4g} (paper's Winkler design {res.beta:.4g}), phi0 = {des.phi0:.4g}, "
+             f"p0_bar = {des.p0_bar:.4g}",
+             *[f"    - {s}" for s in des.regularisation],
+             _extremes("xi", des.x, des.xi),
+             _extremes("gap", des.x, des.gap),
+             f"  max |gap - target| = {des.target_error:.3g} ({100 * des.target_error / scale:.2f} % of the max "
+             f"target; tol {100 * des.tol:g} %), {wall:.1f} s"]
     _emit(args, d, "\n".join(lines))
     return 0
 
@@ -278,6 +388,30 @@ class _CliError(Exception):
 
 
 # ------------------------------------------------------------ parser
+def _layer_options(p):
+    p.add_argument("--layer-model", choices=("winkler", "extended"), default="winkler",
+                   help="the layer: winkler (the paper's, default) or extended (its elasticity, end and side "
+                        "conditions: ehd_reduced.extended)")
+    p.add_argument("--width", type=_width_arg, default=math.inf,
+                   help="W / L, the channel's half-width over L (default inf: the 2D slit)")
+    p.add_argument("--sides", choices=("free", "clamped", "rollers"), default="free",
+                   help="the layer's side faces at finite width (default free; ignored for --width inf)")
+    p.add_argument("--ends", choices=("rollers", "free", "clamped"), default="rollers",
+                   help="the layer's end faces (default rollers, as in the scenes)")
+    p.add_argument("--nu", type=_nu_arg, default=None, help="Poisson's ratio of the layer, in [0, 0.5) "
+                   "(default: the system's)")
+
+
+def _nu_arg(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number in [0, 0.5); got {text!r}") from None
+    if not 0.0 <= v < 0.5:
+        raise argparse.ArgumentTypeError(f"must lie in [0, 0.5); got {text!r}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m ehd_reduced",
                                 description="Reduced EHD model of a compliant microchannel with a profiled "
@@ -294,7 +428,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="points of the output grid on [-5, 5] (default 1001)")
     d.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     d.add_argument("-o", "--output", type=_path_arg, default=None, help="also write the JSON object to this file")
+    _layer_options(d)
     d.set_defaults(handler=_cmd_design)
+
+    pr = sub.add_parser("predict", help="midplane gap of a case's paper design under a layer model",
+                        description="The midplane gap of a paper case's design (the Winkler inverse-B layer) "
+                                    "under the chosen layer model.")
+    pr.add_argument("--case", required=True, choices=cases.NAMES, metavar="NAME",
+                    help=f"case name, one of: {', '.join(cases.NAMES)}")
+    pr.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")
+    pr.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    pr.add_argument("-o", "--output", type=_path_arg, default=None, help="also write the JSON object to this file")
+    _layer_options(pr)
+    pr.set_defaults(handler=_cmd_predict)
 
     s = sub.add_parser("solve", help="forward problem for formulas xi(x) and b/H(x)",
                        description="Solve the forward problem for a layer profile and slip given as formulas "
