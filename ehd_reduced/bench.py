@@ -5,8 +5,13 @@ The reference is the closed form for a uniform layer with constant slip b = H
 Chebyshev solver at rtol = 1e-14 (the tests check it against scipy's DOP853). ``auto`` runs at several tolerances on the default
 1001-point output grid; ``fd-newton`` (the paper's scheme) on n = 101 ...
 100001 nodes, its error read at its own nodes. Times are medians of repeated
-runs on this machine (at least 5 runs or 0.3 s). The last table times the
-100-point pressure-drop curve of figure 9 (fig4b, profiled layer).
+runs on this machine (at least 5 runs or 0.3 s). The second table times the
+100-point pressure-drop curve of figure 9 (fig4b, profiled layer). The third times the
+layer models side by side on the 1001-point grid (the paper's designs of fig3b, Table I
+and II, in the 2D slit and at W = L/10 with free sides): the Winkler solve (auto, rtol
+1e-8) and the extended layer's (ehd_reduced.extended) cold, in a fresh state (the layer
+assembled and, at finite width, the cross-sections solved), and warm (the same layer
+solved again, as in a flow sweep or a design loop).
 
 Run: ``python -m ehd_reduced bench [--json] [--plot PATH] [--quick]``.
 """
@@ -77,6 +82,50 @@ def run(quick=False):
     return rows, tcurve
 
 
+LAYER_CASES = (("fig3b", "table1", float("inf"), None), ("fig3b", "table2", float("inf"), None),
+               ("fig3b", "table1", 0.1, "free"), ("fig3b", "table2", 0.1, "free"))
+
+
+def layer_rows():
+    """Time per forward solve of the Winkler and the extended layer (see the module docstring)."""
+    from . import extended, layer, params
+    rows = []
+    for name, system, width, sides in LAYER_CASES:
+        c = cases.run(name, system)
+        nu = params.system(system).nu
+        kw = dict(gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar)
+        _, t_w = _timed(lambda: solve(c.xi_at, c.b_over_H_at, rtol=1e-8, **kw))
+
+        def ext():
+            return extended.solve_extended(c.xi_at, c.b_over_H_at, beta=c.beta, nu=nu, width=width, sides=sides,
+                                           estimate=False, **kw)
+
+        def cold():
+            extended._LAYERS.clear()
+            layer._SECTIONS.clear()
+            extended._section.cache_clear()
+            return ext()
+        _, t_cold = _timed(cold, min_runs=3, min_time=0.0)
+        r, t_warm = _timed(ext)
+        diff = float(np.abs(r.gap - c.gap).max() / np.abs(c.gap).max())
+        rows.append(dict(case=f"{name}, {system}", width=width, sides=sides or "", winkler_ms=1e3 * t_w,
+                         extended_cold_ms=1e3 * t_cold, extended_warm_ms=1e3 * t_warm,
+                         layer_nodes=r.layer_model["layer_nodes"], newton=r.newton_iterations,
+                         extended_vs_winkler=diff))
+    return rows
+
+
+def format_layer_table(rows) -> str:
+    lines = ["| case | W / L | sides | Winkler (ms) | extended, cold (ms) | extended, warm (ms) | layer nodes | "
+             "Newton | max gap change vs Winkler |", "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        w = "inf (slit)" if not np.isfinite(r["width"]) else f"{r['width']:g}"
+        lines.append(f"| {r['case']} | {w} | {r['sides'] or '-'} | {r['winkler_ms']:.2f} | {r['extended_cold_ms']:.1f} | "
+                     f"{r['extended_warm_ms']:.1f} | {r['layer_nodes']} | {r['newton']} | "
+                     f"{100 * r['extended_vs_winkler']:.1f} % |")
+    return "\n".join(lines)
+
+
 def _machine():
     return f"{platform.node() or 'host'}: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, " \
            f"Python {platform.python_version()}, numpy {np.__version__}"
@@ -141,10 +190,15 @@ def main(argv=None) -> int:
         _error(str(exc))
         return 1
     rows, tcurve = run(quick=args.quick)
+    lrows = layer_rows()
     if args.json:
-        print(json.dumps(dict(machine=_machine(), rows=rows, pressure_drop_curve_s=tcurve), indent=1))
+        print(json.dumps(dict(machine=_machine(), rows=rows, pressure_drop_curve_s=tcurve,
+                              layer_models=[dict(r, width=r["width"] if np.isfinite(r["width"]) else "inf")
+                                            for r in lrows]), indent=1))
     else:
         print(format_table(rows, tcurve))
+        print()
+        print(format_layer_table(lrows))
     if args.plot:
         try:
             plot(rows, args.plot)
