@@ -146,17 +146,18 @@ def level_builds(scene_path, levels):
 
 # Why the levels are built as they are (docs/mesh-study.md has the measurements).
 LEVELS_WHY = (
-    "Levels double every cell count (nested meshes, refinement ratio 2 in every direction), so the observed "
-    "order and GCI apply. x: nodes equidistribute 1 + x_grading x (the layer's and the designed gap's slopes), "
-    "a fixed map, shortest cells where the profile varies fastest; the mesh study found x converged at second "
-    "order from the coarse level on. y: uniform cells across the gap (Q2 holds the parabola) and through the "
-    "layer (Q2; the study found y converged to 1e-4 of the gap with 1 to 2 cells). z (3D): the free side face "
-    "of the layer bulges and draws the flow into a zone a few Delta_max wide beside the side wall, and the "
-    "fluid's side-wall layer is as thin as the edge gap; the two-scale map puts geometric cells toward the "
-    "wall (z_grading) and near-uniform ones across the edge zone (Delta_max), and few in the centre, where "
-    "the span-wise variation is slow. With the earlier single geometric map the coarse and medium levels "
-    "did not resolve the edge zone (Table II: the gap changed by 2.7 % from nz = 8 to 16 and by 0.03 % "
-    "from 16 to 32), which made the observed order 0.73 and the GCI 4.9 %.")
+    "Levels double every cell count (nested meshes: the grading maps are fixed, so every coarse node is a node "
+    "of the finer levels and the refinement ratio is 2 in every direction), so the observed order and GCI apply. "
+    "x: the nodes equidistribute 1 + x_grading x (the layer's and the designed gap's slopes), shortest cells where "
+    "the profile varies fastest. y: uniform cells across the gap (Q2 holds the parabola) and through the layer "
+    "(3D: one Q2 cell at the coarse level; the mesh study found 1 -> 2 -> 4 cells change the gap by 2e-3 and 2e-4). "
+    "z (3D): the two-scale edge map: the layer's free side face bulges and the flow crowds into the bulged edge "
+    "(an edge gap of up to 15 H carries most of the flux), within a few Delta_max of the side wall; cells spread "
+    "over that zone (length scale 2 Delta_max), geometric ones next to the wall for the fluid's side-wall layer "
+    "(s_w = W / (z_grading - 1) = 0.05 mm), few in the centre. The earlier single geometric map (z_grading 1000, "
+    "coarse nz 4) left the edge zone unresolved at the coarse and medium levels: on fig3b Table II W = L the "
+    "midplane gap changed by 2.7 % from nz = 8 to 16 and by 0.03 % from 16 to 32, hence the observed order 0.73 "
+    "and the GCI 4.9 % of that validation (docs/mesh-study.md).")
 
 
 def gci(phi_levels):

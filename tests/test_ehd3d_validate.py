@@ -195,3 +195,24 @@ def test_bench_runs_through_the_launcher(tmp_path, monkeypatch):
     _fake_subprocess(monkeypatch, write=False, rc=1)
     bad = run_levels(Path("scenes/a.toml"), ["coarse"], 2, tmp_path / "b")
     assert bad[0]["failed"] and "no run.json" in bad[0]["error"]
+
+
+def test_the_report_says_how_each_level_was_built():
+    """validate.level_builds reads the scene (no mesh is built) and levels_table writes one row
+    per level: counts, x grading, the z map with its wall cell and edge zone, models, memory."""
+    from ehd3d.validate import ROOT, level_builds, levels_table
+    levels = ["coarse", "medium", "fine"]
+    build = level_builds(ROOT / "scenes" / "fig3b-table2-wL.toml", levels)
+    assert [build[lv]["counts"]["nz"] for lv in levels] == [6, 12, 24]
+    z = [build[lv]["z"] for lv in levels]
+    assert z[0]["map"] == "two-scale edge map" and z[0]["zone_mm"] == pytest.approx(2.9514, rel=1e-4)
+    assert z[0]["wall_mm"] > z[1]["wall_mm"] > z[2]["wall_mm"] and z[2]["cells_in_zone"] > z[0]["cells_in_zone"]
+    runs = {lv: dict(converged=True, wall_s=1.0, dofs=dict(fluid=1, solid=2), peak_mb=3.0,
+                     fluid_model="navier-stokes", layer_solver="direct") for lv in levels}
+    text = "\n".join(levels_table([dict(scene="fig3b-table2-wL", levels=runs, build=build)]))
+    assert "## How each level was built" in text
+    assert "| fig3b-table2-wL | coarse | 20 / 1 / 1 / 6 | 3, " in text
+    assert "| fig3b-table2-wL | fine | 80 / 4 / 4 / 24 |" in text and "| navier-stokes | direct | 1 + 2 | 3 | 1.0 |" in text
+    two_d = level_builds(ROOT / "scenes" / "fig3b-table1-2d.toml", ["coarse"])
+    assert "z" not in two_d["coarse"]
+    assert level_builds(ROOT / "scenes" / "no-such.toml", ["coarse"]) == {}
