@@ -403,7 +403,8 @@ class CrossSection:
     average over the width are those of the thinnest section's mesh.
     """
 
-    def __init__(self, r_range, *, nu, sides="free", degree=8, end_fraction=0.05, h_max=0.05):
+    def __init__(self, r_range, *, nu, sides="free", degree=8, end_fraction=0.05, h_max=0.05, quad_fraction=0.25,
+                 quad_h=0.1):
         if sides not in SIDES:
             raise ValueError(f"sides must be one of {', '.join(map(repr, SIDES))}; got {sides!r}")
         lo, hi = float(min(r_range)), float(max(r_range))
@@ -415,11 +416,14 @@ class CrossSection:
         self.r = R_STEP ** np.arange(k0, k1 + 1, dtype=float)
         self.nu, self.sides = nu, sides
         entries = [_section_entry(k, nu, sides, degree, end_fraction, h_max) for k in ks]
-        base = entries[0][0]
-        self._base = base
-        z = base.mesh.nodes
+        self._base = entries[0][0]
+        # the span-wise quadrature of the width average: P2 (Simpson) on a mesh graded to the
+        # sides at ``quad_fraction`` of the thinnest section's thickness
+        e = element_edges(1.0, self.r[0], self.r[0], h_max=quad_h, end_fraction=quad_fraction)
+        z = np.empty(2 * len(e) - 1)
+        z[0::2] = e
+        z[1::2] = 0.5 * (e[:-1] + e[1:])
         self.z = 0.5 * (z - z[::-1])  # exactly symmetric
-        e = base.mesh.edges
         wts = np.zeros(len(z))
         h = np.diff(e)
         wts[0:-1:2] += h / 6
@@ -427,11 +431,19 @@ class CrossSection:
         wts[2::2] += h / 6
         self.weights = wts / 2.0  # the average over [-1, 1]
         self.mid = int(np.argmin(np.abs(self.z)))
+        self._entries = entries
         self.shapes = np.array([lay.interpolate(s, self.z) for lay, s in entries])  # (n_r, n_z)
 
     def shape_at(self, r, z):
-        """s at arbitrary span-wise points z (in [-1, 1]) for one thickness ratio r (P2 interpolation)."""
-        return self._base.interpolate(self.shape([r])[0], np.asarray(z, float))
+        """s at arbitrary span-wise points z (in [-1, 1]) for one thickness ratio r (each solved
+        section's own P2 interpolation, linear in log r between them)."""
+        z = np.asarray(z, float)
+        lr = math.log(min(max(float(r), self.r[0]), self.r[-1]))
+        g = np.log(self.r)
+        k = int(np.clip(np.searchsorted(g, lr) - 1, 0, len(g) - 2))
+        t = (lr - g[k]) / (g[k + 1] - g[k])
+        (la, sa), (lb, sb) = self._entries[k], self._entries[k + 1]
+        return (1 - t) * la.interpolate(sa, z) + t * lb.interpolate(sb, z)
 
     def shape(self, r):
         """s(z) at the section points for each thickness ratio in r: (len(r), len(z))."""
