@@ -522,6 +522,7 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, ext=None):
     gr = red.gap_at(np.clip(xm, red.x[0], red.x[-1]))
     info["gap_difference"] = dict(max=float(np.abs(gm - gr).max()),
                                   l2=float(np.sqrt(np.trapezoid((gm - gr) ** 2, xm) / (xm[-1] - xm[0]))))
+    info["gap_max_3d"] = float(gm.max())
     cols, vals = ["x", "gap_3d", "gap_reduced"], [xm, gm, gr]
     ge = None
     if ext is not None:

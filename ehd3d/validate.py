@@ -211,6 +211,12 @@ def analyse(name, runs, levels):
     res.update(gap_ext=ext.tolist(), gap_reduced=gred.tolist(), diff_max=float(np.abs(diff).max()),
                diff_l2=float(np.sqrt(np.trapezoid(diff**2, x) / (x[-1] - x[0]))),
                x_of_diff_max=float(x[np.argmax(np.abs(diff))]))
+    if "gap_extended" in finest:  # the extended layer model (ehd3d run writes it beside the Winkler one)
+        gxt = np.interp(x, finest["x"], finest["gap_extended"])
+        dx = gxt - ext
+        res.update(gap_extended=gxt.tolist(), diff_max_extended=float(np.abs(dx).max()),
+                   x_of_diff_max_extended=float(x[np.argmax(np.abs(dx))]),
+                   extended_time_s=(runs[ok[-1]][1].get("extended_model") or {}).get("solve_time_s"))
     res["level_errors"] = {lv: float(np.abs(ph - ext).max()) for lv, ph in zip(ok, phis)}
     span = runs[ok[-1]][0] / "gap_spanwise.csv"
     if span.exists():
@@ -311,6 +317,38 @@ def levels_table(results):
     return lines
 
 
+def layer_goal(winkler, extended):
+    """Issue 11's goal for one scene: the extended model within 1 % of the max gap, or within a
+    third of the Winkler model's error where that is above 3 %."""
+    return extended <= 0.01 or (winkler > 0.03 and extended <= winkler / 3)
+
+
+def layer_models_table(results, sensitivity):
+    """Both reduced layer models against the reference: max |gap - reference| / max reference gap
+    (the extrapolated gap for the scenes, the run's own for the sensitivity variants)."""
+    lines = ["", "## Layer models: Winkler (the paper's) and extended (ehd_reduced.extended)", "",
+             "Max |gap - reference| / max reference gap on the midplane; the reference is the extrapolated gap "
+             "(`gap_ext`) for the scenes and the run itself for the boundary-condition variants. Goal (issue 11): "
+             "the extended model within 1 %, or within a third of Winkler's error where that is above 3 %.", "",
+             "| scene | Winkler | extended (at x) | goal met? | extended solve (ms) |", "|---|---|---|---|---|"]
+    for r in results:
+        if "diff_max_extended" not in r:
+            continue
+        scale = max(r["gap_ext"])
+        w, e = r["diff_max"] / scale, r["diff_max_extended"] / scale
+        lines.append(f"| {r['scene']} | {100 * w:.2f} % | {100 * e:.2f} % ({r['x_of_diff_max_extended']:.2f}) | "
+                     f"{'yes' if layer_goal(w, e) else 'no'} | {_fmt(r.get('extended_time_s') and 1e3 * r['extended_time_s'], '{:.0f}')} |")
+    for scene, level, name, info in sensitivity:
+        gw, ge = (info.get("gap_difference") or {}).get("max"), (info.get("gap_difference_extended") or {}).get("max")
+        scale = info.get("gap_max_3d")
+        if gw is None or ge is None or not scale:
+            continue
+        w, e = gw / scale, ge / scale
+        lines.append(f"| {scene}, {name} ({level}) | {100 * w:.2f} % | {100 * e:.2f} % | {'yes' if layer_goal(w, e) else 'no'} | "
+                     f"{_fmt((info.get('extended_model') or {}).get('solve_time_s') and 1e3 * info['extended_model']['solve_time_s'], '{:.0f}')} |")
+    return lines
+
+
 def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
     lines = ["# Validation: 3D and 2D references against the reduced model", "",
              f"Written by `python3 -m ehd3d validate` (levels {', '.join(levels)}, {ranks} MPI rank(s)); "
@@ -339,6 +377,7 @@ def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
                      f"({r['x_of_diff_max']:.2f}) | {r['diff_l2']:.2e} | {within} | {span} | {walls} | {dofs} | {its} | "
                      f"{_fmt(fin and fin['peak_mb'], '{:.0f}')} | {_fmt(r.get('reduced_time_s') and 1e3 * r['reduced_time_s'], '{:.1f}')} | "
                      f"{_models(lv, 'fluid_model')} | {_models(lv, 'layer_solver')} |")
+    lines += layer_models_table(results, sensitivity)
     lines += levels_table(results)
     lines += ["", "## Stability sweep: stiff and extreme cases", "",
               "Each case at the level(s) shown; with two levels, `mesh change` is the max change of the midplane gap "

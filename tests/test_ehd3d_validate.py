@@ -216,3 +216,18 @@ def test_the_report_says_how_each_level_was_built():
     two_d = level_builds(ROOT / "scenes" / "fig3b-table1-2d.toml", ["coarse"])
     assert "z" not in two_d["coarse"]
     assert level_builds(ROOT / "scenes" / "no-such.toml", ["coarse"]) == {}
+
+
+def test_layer_models_table_and_goal():
+    """The layer-model table: both models' relative errors from the scene summaries and the
+    variants' run.json, and issue 11's goal (extended <= 1 %, or <= Winkler / 3 above 3 %)."""
+    from ehd3d.validate import layer_goal, layer_models_table
+    assert layer_goal(0.02, 0.0099) and not layer_goal(0.02, 0.011)
+    assert layer_goal(0.09, 0.029) and not layer_goal(0.09, 0.031) and not layer_goal(0.029, 0.0101)
+    res = [dict(scene="s1", gap_ext=[1.0, 4.0], diff_max=0.2, diff_max_extended=0.02, x_of_diff_max_extended=-5.0,
+                extended_time_s=0.012)]
+    sens = [("s2", "medium", "layer ends free", dict(gap_difference=dict(max=6.0), gap_difference_extended=dict(max=0.04),
+                                                      gap_max_3d=8.0, extended_model=dict(solve_time_s=0.02)))]
+    text = "\n".join(layer_models_table(res, sens))
+    assert "| s1 | 5.00 % | 0.50 % (-5.00) | yes | 12 |" in text
+    assert "| s2, layer ends free (medium) | 75.00 % | 0.50 % | yes | 20 |" in text
