@@ -200,7 +200,8 @@ def test_bench_runs_through_the_launcher(tmp_path, monkeypatch):
 def test_the_report_says_how_each_level_was_built():
     """validate.level_builds reads the scene (no mesh is built) and levels_table writes one row
     per level: counts, x grading, the z map with its wall cell and edge zone, models, memory."""
-    from ehd3d.validate import ROOT, level_builds, levels_table
+    from ehd3d.validate import level_builds, levels_table
+    ROOT = Path(__file__).resolve().parent.parent  # the checkout's scenes (the host run imports an installed ehd3d)
     levels = ["coarse", "medium", "fine"]
     build = level_builds(ROOT / "scenes" / "fig3b-table2-wL.toml", levels)
     assert [build[lv]["counts"]["nz"] for lv in levels] == [6, 12, 24]
