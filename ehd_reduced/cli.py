@@ -388,6 +388,16 @@ class _CliError(Exception):
 
 
 # ------------------------------------------------------------ parser
+def _case_options(p):
+    """--case, --system, --json, -o and the layer options: what design and predict share."""
+    p.add_argument("--case", required=True, choices=cases.NAMES, metavar="NAME",
+                   help=f"case name, one of: {', '.join(cases.NAMES)}")
+    p.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    p.add_argument("-o", "--output", type=_path_arg, default=None, help="also write the JSON object to this file")
+    _layer_options(p)
+
+
 def _layer_options(p):
     p.add_argument("--layer-model", choices=("winkler", "extended"), default="winkler",
                    help="the layer: winkler (the paper's, default) or extended (its elasticity, end and side "
@@ -421,25 +431,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("design", help="build and solve one of the paper's cases (figures 2-6)",
                        description="Build and solve one of the paper's cases.")
-    d.add_argument("--case", required=True, choices=cases.NAMES, metavar="NAME",
-                   help=f"case name, one of: {', '.join(cases.NAMES)}")
-    d.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")
+    _case_options(d)
     d.add_argument("--n", type=_int_at_least(5), default=None,
                    help="points of the output grid on [-5, 5] (default 1001)")
-    d.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
-    d.add_argument("-o", "--output", type=_path_arg, default=None, help="also write the JSON object to this file")
-    _layer_options(d)
     d.set_defaults(handler=_cmd_design)
 
     pr = sub.add_parser("predict", help="midplane gap of a case's paper design under a layer model",
                         description="The midplane gap of a paper case's design (the Winkler inverse-B layer) "
                                     "under the chosen layer model.")
-    pr.add_argument("--case", required=True, choices=cases.NAMES, metavar="NAME",
-                    help=f"case name, one of: {', '.join(cases.NAMES)}")
-    pr.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")
-    pr.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
-    pr.add_argument("-o", "--output", type=_path_arg, default=None, help="also write the JSON object to this file")
-    _layer_options(pr)
+    _case_options(pr)
     pr.set_defaults(handler=_cmd_predict)
 
     s = sub.add_parser("solve", help="forward problem for formulas xi(x) and b/H(x)",
