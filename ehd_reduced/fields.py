@@ -14,6 +14,10 @@ and bb' are second-order finite differences of the exact p', K, bb on a fine
 grid (``n_fine`` points), so v_y and dv_x/dx carry an O(h^2) error; v_x and
 dv_x/dy are exact to the solver's accuracy.
 
+For an extended-layer solution (``solve(..., layer="extended")``) the gap is its
+midplane gap and p' its film's (uniform across the span); ``solid_field`` is Winkler's
+closed form and refuses it.
+
 Coordinates: x dimensionless (units x_c = kappa L), y in units of H, velocities
 v_x in units of Q/H and v_y in units of Q/(kappa L), as in the paper.
 """
@@ -26,24 +30,34 @@ from . import model
 from .forward import ForwardResult
 
 
+def _extended(res):
+    return getattr(res, "layer_model", None) is not None
+
+
+def _gap_and_dp(res, x):
+    """The gap and p' at x: Winkler's closed relations, or the extended layer's solution (its
+    midplane gap; p', uniform across the span, from its film: at finite width the midplane
+    carries more or less than the mean flux)."""
+    bb = res.b_over_H_at(x)
+    if _extended(res):
+        return res.gap_at(x), np.interp(x, res.x, res.dpdx), bb
+    g = model.gap(res.pressure_at(x), res.xi_at(x), res.a)
+    return g, model.dpdx_of_gap(g, bb), bb
+
+
 def _profiles(res: ForwardResult, x, n_fine=4001):
     x = np.asarray(x, dtype=float)
     lo, hi = -1.0 / res.kappa, 1.0 / res.kappa
     xf = np.linspace(lo, hi, n_fine)
-    p = res.pressure_at(xf)
-    g = model.gap(p, res.xi_at(xf), res.a)
-    bb = res.b_over_H_at(xf)
-    dp = model.dpdx_of_gap(g, bb)
+    g, dp, bb = _gap_and_dp(res, xf)
     K = g**2 / (g + bb)
     d2p = np.gradient(dp, xf, edge_order=2)
     dK = np.gradient(K, xf, edge_order=2)
     dbb = np.gradient(bb, xf, edge_order=2)
     at = {name: np.interp(x, xf, arr) for name, arr in
           dict(d2p=d2p, dK=dK, dbb=dbb).items()}
-    pe = res.pressure_at(x)
-    ge = model.gap(pe, res.xi_at(x), res.a)
-    be = res.b_over_H_at(x)
-    return dict(g=ge, bb=be, dp=model.dpdx_of_gap(ge, be), K=ge**2 / (ge + be), **at)
+    ge, dpe, be = _gap_and_dp(res, x)
+    return dict(g=ge, bb=be, dp=dpe, K=ge**2 / (ge + be), **at)
 
 
 def flow_field(res: ForwardResult, nx: int = 201, ny: int = 41):
@@ -79,8 +93,8 @@ def centreline(res: ForwardResult, x=None):
     dp, K, bb, d2p, dK, dbb = (pr[k] for k in ("dp", "K", "bb", "d2p", "dK", "dbb"))
     vx = 0.5 * dp * (y**2 - K * (y + bb))
     ext = 0.5 * d2p * (y**2 - K * (y + bb)) - 0.5 * dp * (dK * (y + bb) + K * dbb)
-    return dict(x=np.asarray(x, dtype=float), y=y, vx=vx, ext=ext,
-                shear_bottom=model.bottom_shear(pr["g"], bb), p=res.pressure_at(x))
+    shear = 0.5 * dp * (-K) if _extended(res) else model.bottom_shear(pr["g"], bb)  # dv_x/dy at y = 0
+    return dict(x=np.asarray(x, dtype=float), y=y, vx=vx, ext=ext, shear_bottom=shear, p=res.pressure_at(x))
 
 
 def solid_field(res: ForwardResult, beta: float, nx: int = 201, neta: int = 21):
@@ -93,6 +107,9 @@ def solid_field(res: ForwardResult, beta: float, nx: int = 201, neta: int = 21):
     Returns a dict of 2-D arrays (neta, nx): ``X``, ``ETA`` (ybar/xi, 0 at the
     interface, 1 at the platform), ``YBAR`` (ybar in units of max Delta), ``ratio``.
     """
+    if _extended(res):
+        raise ValueError("solid_field is the Winkler layer's closed form, u = (xi - ybar) p; the extended "
+                         "layer's displacement is not a closed form (its surface: res.gap, res.h)")
     beta = v.positive("beta", beta)
     x = np.linspace(-1.0 / res.kappa, 1.0 / res.kappa, v.integer("nx", nx, 2))
     eta = np.linspace(0.0, 1.0, v.integer("neta", neta, 2))[:, None]

@@ -277,3 +277,21 @@ def test_layer_argument_of_solve_and_inverse_b():
         er.inverse_b(c.gap_target, 0.0, nu=0.49, **dkw)
     de = er.inverse_b(c.gap_target, 0.0, layer="extended", nu=0.49, **dkw)
     assert de.tol == 1e-2 and de.target_error <= 1e-2 * np.abs(de.gap_target).max()
+
+
+def test_fields_follow_the_extended_solution():
+    """fields on an extended solution use its gap and p' (the profile's flux is 1 in the slit,
+    its bottom shear the result's), and refuse Winkler's closed-form solid field."""
+    from ehd_reduced import fields
+    c = cases.run("fig3b", "table2")
+    r = solve_extended(c.xi_at, 0.0, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar, beta=c.beta, nu=0.49)
+    cl = fields.centreline(r)
+    np.testing.assert_allclose(cl["y"], 0.5 * r.gap, rtol=1e-12)
+    np.testing.assert_allclose(cl["shear_bottom"], r.shear_bottom, rtol=1e-9)
+    ff = fields.flow_field(r, nx=51, ny=201)
+    flux = np.trapezoid(ff["vx"], ff["Y"], axis=0)  # no slip: the flux per width is 1 in the slit
+    np.testing.assert_allclose(flux, 1.0, rtol=1e-4)
+    with pytest.raises(ValueError, match="solid_field is the Winkler layer's closed form"):
+        fields.solid_field(r, c.beta)
+    w = fields.centreline(c.forward)  # the Winkler path is the closed form as before
+    np.testing.assert_allclose(w["shear_bottom"], c.forward.shear_bottom, rtol=1e-12)
