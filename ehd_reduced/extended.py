@@ -73,7 +73,7 @@ def _layer(delta, kappa, nu, ends, degree, h_max, end_fraction):
     if lay is None:
         lay = ly.Layer(lambda z: d if np.shape(z) == nodes.shape and np.array_equal(z, nodes) else delta(z),
                        kappa=kappa, nu=nu, ends=ends, degree=degree, edges=edges)
-        if len(_LAYERS) >= 16:
+        if len(_LAYERS) >= 4:
             _LAYERS.pop(next(iter(_LAYERS)))
         _LAYERS[key] = lay
     return lay

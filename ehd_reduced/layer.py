@@ -362,13 +362,18 @@ class Layer:
 
     def interpolate(self, values, x):
         """P2 interpolation of nodal values (on self.mesh.nodes) at points x."""
-        e = self.mesh.edges
-        x = np.asarray(x, float)
-        k = np.clip(np.searchsorted(e, x, side="right") - 1, 0, len(e) - 2)
-        t = (x - e[k]) / (e[k + 1] - e[k])
-        n0, n1, n2 = 2 * (1 - t) * (0.5 - t), 4 * t * (1 - t), 2 * t * (t - 0.5)
-        v = np.asarray(values)
-        return n0 * v[2 * k] + n1 * v[2 * k + 1] + n2 * v[2 * k + 2]
+        return p2_interpolate(self.mesh.edges, values, x)
+
+
+def p2_interpolate(e, values, x):
+    """P2 interpolation of values at the nodes of the elements with edges e (edges and
+    midpoints, in order) at points x."""
+    x = np.asarray(x, float)
+    k = np.clip(np.searchsorted(e, x, side="right") - 1, 0, len(e) - 2)
+    t = (x - e[k]) / (e[k + 1] - e[k])
+    n0, n1, n2 = 2 * (1 - t) * (0.5 - t), 4 * t * (1 - t), 2 * t * (t - 0.5)
+    v = np.asarray(values)
+    return n0 * v[2 * k] + n1 * v[2 * k + 1] + n2 * v[2 * k + 2]
 
 
 # ------------------------------------------------------------------ finite width: the cross-section
@@ -380,13 +385,24 @@ _SECTIONS: dict = {}  # (nu, sides, degree, end_fraction, h_max, k) -> (edges, n
 R_STEP = 10.0 ** (1.0 / 24.0)  # the thickness ratios at which sections are solved (24 per decade)
 
 
+class _Shape:
+    """A solved section kept for reuse: its mesh's edges and its shape at the P2 nodes (the
+    layer itself, with its matrices and factorisation, is dropped: a few MB each)."""
+
+    def __init__(self, edges, values):
+        self.edges, self.values = edges, values
+
+    def at(self, z):
+        return p2_interpolate(self.edges, self.values, z)
+
+
 def _section_entry(k, nu, sides, degree, end_fraction, h_max):
     key = (nu, sides, degree, end_fraction, h_max, k)
     if key not in _SECTIONS:
         r = R_STEP ** k
         lay = Layer(lambda z: r + 0 * z, kappa=1.0, nu=nu, ends=sides, degree=degree, h_max=h_max,
                     end_fraction=end_fraction)
-        _SECTIONS[key] = (lay, lay.solve(np.ones(len(lay.mesh.nodes))) / r)
+        _SECTIONS[key] = _Shape(lay.mesh.edges, lay.solve(np.ones(len(lay.mesh.nodes))) / r)
     return _SECTIONS[key]
 
 
@@ -416,7 +432,6 @@ class CrossSection:
         self.r = R_STEP ** np.arange(k0, k1 + 1, dtype=float)
         self.nu, self.sides = nu, sides
         entries = [_section_entry(k, nu, sides, degree, end_fraction, h_max) for k in ks]
-        self._base = entries[0][0]
         # the span-wise quadrature of the width average: P2 (Simpson) on a mesh graded to the
         # sides at ``quad_fraction`` of the thinnest section's thickness
         e = element_edges(1.0, self.r[0], self.r[0], h_max=quad_h, end_fraction=quad_fraction)
@@ -432,7 +447,7 @@ class CrossSection:
         self.weights = wts / 2.0  # the average over [-1, 1]
         self.mid = int(np.argmin(np.abs(self.z)))
         self._entries = entries
-        self.shapes = np.array([lay.interpolate(s, self.z) for lay, s in entries])  # (n_r, n_z)
+        self.shapes = np.array([e.at(self.z) for e in entries])  # (n_r, n_z)
 
     def shape_at(self, r, z):
         """s at arbitrary span-wise points z (in [-1, 1]) for one thickness ratio r (each solved
@@ -442,8 +457,7 @@ class CrossSection:
         g = np.log(self.r)
         k = int(np.clip(np.searchsorted(g, lr) - 1, 0, len(g) - 2))
         t = (lr - g[k]) / (g[k + 1] - g[k])
-        (la, sa), (lb, sb) = self._entries[k], self._entries[k + 1]
-        return (1 - t) * la.interpolate(sa, z) + t * lb.interpolate(sb, z)
+        return (1 - t) * self._entries[k].at(z) + t * self._entries[k + 1].at(z)
 
     def shape(self, r):
         """s(z) at the section points for each thickness ratio in r: (len(r), len(z))."""
