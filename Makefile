@@ -60,7 +60,7 @@ demo: env
 	@echo "           gap_spanwise.csv, run.json, fields/ (ParaView: VTX .bp)"
 
 validate: env
-	$(RUN) python3 -m ehd3d validate --out validation
+	$(RUN) python3 -m ehd3d validate --out validation --ranks 2
 
 image:
 	docker/build-image
