@@ -21,8 +21,15 @@ RUN := docker/run
 # it selected no test, which here is a failure with its own message, never
 # a silent pass; other statuses pass through.
 no_tests = { status=$$?; if [ $$status -eq 5 ]; then \
-	echo "make: error: pytest selected no tests (exit 5) in 'make $@'" >&2; status=1; fi; \
-	exit $$status; }
+	echo "make: error: pytest selected no tests (exit 5) in 'make $@'" >&2; status=1; \
+	elif [ $$status -eq 124 ]; then \
+	echo "make: error: 'make $@' stopped at its time limit (a hang?): see TEST_TIMEOUT and MPI_TIMEOUT in the Makefile" >&2; \
+	status=1; fi; exit $$status; }
+
+# A hang (an MPI rank that waits for ever) ends the pass instead of the CI's
+# 90 minutes: seconds per pass, about ten times what it takes here.
+TEST_TIMEOUT ?= 1800
+MPI_TIMEOUT ?= 600
 
 .PHONY: env test test-host test-env test-mpi demo validate image clean clean-env
 
@@ -45,10 +52,10 @@ test-host:
 	"$$tmp/venv/bin/python" -m pytest -p no:cacheprovider -m "not dolfinx" "$(CURDIR)/tests" || $(no_tests)
 
 test-env: env
-	$(RUN) python3 -m pytest -m "not host" tests || $(no_tests)
+	timeout -k 30 $(TEST_TIMEOUT) $(RUN) python3 -m pytest -m "not host" tests || $(no_tests)
 
 test-mpi: env
-	$(RUN) mpirun -n 2 python3 -m pytest -p no:cacheprovider --color=no -m mpi tests || $(no_tests)
+	timeout -k 30 $(MPI_TIMEOUT) $(RUN) mpirun -n 2 python3 -m pytest -p no:cacheprovider --color=no -m mpi tests || $(no_tests)
 
 demo: env
 	$(RUN) python3 -m ehd_reduced figures --out results/figures
