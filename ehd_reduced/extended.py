@@ -145,6 +145,9 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
         return (beta / kappa) * xi_c(z)
 
     finite = math.isfinite(width)
+    if finite and width / gamma < 10.0:
+        raise ValueError(f"width (W / L) must be at least 10 gamma = {10 * gamma:.3g} (W >= 10 H: the film of a "
+                         f"wide channel, side walls corrected); got {width!r} (W = {width / gamma:.3g} H)")
     W = width / kappa  # the half-width in units of x_c
 
     def run(q, hm, ef):

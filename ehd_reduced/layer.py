@@ -42,6 +42,8 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.polynomial import legendre
 
+from .errors import ChannelClosedError
+
 ENDS = ("rollers", "free", "clamped")
 
 
@@ -476,6 +478,15 @@ def _film_f(g, bb):
     return f, fg
 
 
+class FilmRangeError(ChannelClosedError):
+    """The film leaves its model's range at x (a gap at the side wall comparable with the width):
+    a ChannelClosedError for the Newton line search, which steps back from it, with its own message."""
+
+    def __init__(self, x, detail):
+        self.x = float(x)
+        ValueError.__init__(self, f"at x = {self.x:.6g}: {detail}")
+
+
 @dataclass(frozen=True)
 class CoupledSolution:
     """The film + layer solution at the layer's x nodes (see :func:`coupled`)."""
@@ -561,7 +572,10 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
         cond = c @ om - edge * ge * ce
         if not np.all(cond > 0):
             k = int(np.argmin(cond))
-            raise ChannelClosedError(float(xq.ravel()[k]), "the side walls' deficit takes the whole flux")
+            raise FilmRangeError(float(xq.ravel()[k]), (
+                f"the gap at the side wall, {ge[k]:.4g} H, is not small against the half-width "
+                f"({float(width_over_H):.4g} H): the side walls' strip {C_SIDE_WALL:.3g} g H takes the whole flux; "
+                "the layer deforms beyond the film model's range (a thin film in a wide channel)"))
         dcond = a_w * ((dc * sq) @ om - edge * (ce + ge * dce) * sq[:, -1])
         f = 12.0 / cond
         return f.reshape(ne, 8), (-f / cond * dcond).reshape(ne, 8)

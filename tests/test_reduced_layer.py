@@ -295,3 +295,22 @@ def test_fields_follow_the_extended_solution():
         fields.solid_field(r, c.beta)
     w = fields.centreline(c.forward)  # the Winkler path is the closed form as before
     np.testing.assert_allclose(w["shear_bottom"], c.forward.shear_bottom, rtol=1e-12)
+
+
+def test_width_below_the_film_range_is_refused():
+    """W must be a wide channel's (>= 10 H): a narrower one is refused naming width and the bound."""
+    c = cases.run("fig3b", "table1")
+    with pytest.raises(ValueError, match=r"width \(W / L\) must be at least 10 gamma = 0.002"):
+        solve_extended(c.xi_at, 0.0, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar, beta=c.beta,
+                       nu=0.46, width=1e-4, sides="free")
+
+
+def test_a_film_beyond_its_range_says_so():
+    """Free ends at W = L/10 (Table II): the inlet's side-wall gap grows to ~430 H in a 500 H
+    half-width, where the film of a wide channel no longer holds; the solve says that, where."""
+    from ehd_reduced.layer import FilmRangeError
+    c = cases.run("fig3b", "table2")
+    with pytest.raises(FilmRangeError, match="not small against the half-width") as err:
+        solve_extended(c.xi_at, 0.0, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar, beta=c.beta,
+                       nu=0.49, ends="free", width=0.1, sides="free", estimate=False)
+    assert err.value.x < -4.9
