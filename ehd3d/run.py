@@ -8,7 +8,11 @@ Outputs (only what the scene asks for):
   extended layer of ehd_reduced.extended with the run's nu, layer ends and sides; absent
   at nu = 1/2); run.json ``gap_difference`` and ``gap_difference_extended`` hold their
   max and L2 differences from the reference, ``extended_model`` its settings and time;
-* ``gap_spanwise.csv`` (3D, ``[output] spanwise``): ``z`` (z*/L), ``gap_3d`` at x = 0;
+* ``gap_spanwise.csv`` (3D, ``[output] spanwise``): ``z`` (z*/L), ``gap_3d`` at x = 0,
+  ``z_deformed`` (where the point is after the deformation, (z* + u_z)/L); gap_midplane.csv
+  likewise ends with ``x_deformed`` (the gaps are read at the undeformed positions: at a
+  bulged free edge the points move sideways, and a comparison on a grid fixed in space
+  must read these);
 * ``run.json``: the resolved scene, versions, git commit, ranks, dofs, cells,
   coupling history, time per phase, wall time, peak memory, converged;
 * ``fields/fluid.bp``, ``fields/solid.bp`` (``[output] fields``): VTX files of
@@ -531,6 +535,10 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, ext=None):
             max=float(np.abs(gm - ge).max()), l2=float(np.sqrt(np.trapezoid((gm - ge) ** 2, xm) / (xm[-1] - xm[0]))))
         cols.append("gap_extended")
         vals.append(ge)
+    # where the interface points are after the deformation (the gaps above are read at their
+    # undeformed positions): comparisons on a grid fixed in space read these
+    cols.append("x_deformed")
+    vals.append(((x_if[mid, 0] + d_if[mid, 0]) / kL)[order])
     if comm.rank == 0:
         _csv(out / "gap_midplane.csv", cols, vals)
     if pb.tdim == 3 and scene.output.spanwise:
@@ -538,8 +546,9 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, ext=None):
         col = np.abs(x_if[:, 0] - xs0) < 1e-9
         zs = x_if[col, 2] / pb.phys.L
         o = np.argsort(zs)
+        zd = (x_if[col, 2] + d_if[col, 2]) / pb.phys.L
         if comm.rank == 0:
-            _csv(out / "gap_spanwise.csv", ["z", "gap_3d"], [zs[o], gap[col][o]])
+            _csv(out / "gap_spanwise.csv", ["z", "gap_3d", "z_deformed"], [zs[o], gap[col][o], zd[o]])
         info["spanwise_at_x_mm"] = float(xs0)
     if scene.output.fields:
         _write_fields(pb, out, comm)

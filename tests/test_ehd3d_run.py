@@ -35,7 +35,9 @@ def test_2d_scene_runs_and_writes_its_outputs(tmp_path):
         assert "gap_spanwise.csv" not in names  # 2D: nothing span-wise
         with open(out / "gap_midplane.csv") as f:
             rows = list(csv.DictReader(f))
-        assert list(rows[0]) == ["x", "gap_3d", "gap_reduced", "gap_extended"]
+        assert list(rows[0]) == ["x", "gap_3d", "gap_reduced", "gap_extended", "x_deformed"]
+        xd = np.array([float(r["x_deformed"]) for r in rows])
+        assert 0 < np.abs(xd - np.array([float(r["x"]) for r in rows])).max() < 1e-3  # the layer moves a little along x
         x = np.array([float(r["x"]) for r in rows])
         g3 = np.array([float(r["gap_3d"]) for r in rows])
         gr = np.array([float(r["gap_reduced"]) for r in rows])
