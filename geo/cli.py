@@ -1,4 +1,7 @@
-"""Command line: ``python -m geo mesh SCENE.toml [--level LEVEL] --out DIR [--no-png]``.
+"""Command line: ``python -m geo mesh SCENE.toml [--level LEVEL] --out DIR [--no-png]``, and
+``python -m geo cad SCENE.toml --out DIR [--width-mm MM]`` (the scene's layer for fabrication:
+``layer.step``, ``layer.stl`` in mm, full width, ``layer.csv`` with columns ``x_mm,delta_mm``,
+``cad.json``; see :mod:`geo.cad`).
 
 Writes into DIR:
 
@@ -83,6 +86,42 @@ def cmd_mesh(args) -> int:
     return 0
 
 
+def cmd_cad(args) -> int:
+    """The scene's layer for fabrication: DIR/layer.step, layer.stl, layer.csv, cad.json."""
+    import json
+
+    import numpy as np
+
+    from ehd_reduced._io import OutputDir, json_text
+
+    from . import cad, load
+
+    scene = load(args.scene)
+    d = scene.design()
+    if scene.dimension == 3:
+        width = 2e3 * scene.W if args.width_mm is None else args.width_mm
+    elif args.width_mm is None:
+        raise ValueError(f"{args.scene}: a 2D scene has no width: give the layer's full width with --width-mm")
+    else:
+        width = args.width_mm
+    L_mm = 1e3 * scene.L
+    x = d.x * d.kappa * L_mm
+    delta = d.beta * L_mm * np.asarray(d.xi, dtype=float)
+    cad._check(x, delta, width)  # before anything is written
+    with OutputDir(args.out, tool="geo cad") as out:
+        info = cad.export_layer(x, delta, width, out.tmp / "layer.step", out.tmp / "layer.stl")
+        (out.tmp / "layer.csv").write_text("x_mm,delta_mm\n" + "".join(f"{a:.12g},{b:.12g}\n" for a, b in zip(x, delta)))
+        record = dict(scene=str(args.scene), width_mm=width, length_mm=2 * L_mm, beta=d.beta, p0_bar=d.p0_bar,
+                      max_thickness_mm=float(delta.max()), min_thickness_mm=float(delta.min()), **info,
+                      note="y = 0 is the face that lines the channel, y = Delta(x) the face bonded to the platform "
+                           "(the mould's profile); x from -L (inlet) to L (outlet), z across the full width")
+        (out.tmp / "cad.json").write_text(json_text(record))
+        out.commit()
+    print(f"{out.target}: layer.step, layer.stl ({info['volume_mm3']:.6g} mm^3, {2 * L_mm:g} x {width:g} mm, "
+          f"{delta.min():.4g} to {delta.max():.4g} mm thick), layer.csv, cad.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m geo", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -95,6 +134,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--memory-limit", type=float, metavar="GB",
                    help="refuse a level whose memory estimate exceeds GB (default: 90 %% of this machine's "
                         "memory, or EHD_MEMORY_LIMIT_GB)")
+    c = sub.add_parser("cad", help="the scene's layer for fabrication into DIR (layer.step, layer.stl, layer.csv)")
+    c.add_argument("scene", help="scene file (TOML)")
+    c.add_argument("--out", required=True,
+                   help="output directory: new, empty, or an earlier output of this project (replaced as a whole)")
+    c.add_argument("--width-mm", type=float, default=None,
+                   help="the layer's full width in mm (default: the 3D scene's 2W; required for a 2D scene)")
     return p
 
 
@@ -103,6 +148,13 @@ def main(argv=None) -> int:
 
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="geo: %(levelname)s: %(message)s")
+    if args.command == "cad":
+        from ehd_reduced._io import OutputError
+        try:
+            return cmd_cad(args)
+        except (ValueError, OutputError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
     return guarded(lambda: cmd_mesh(args), prog="geo mesh")
 
 

@@ -49,3 +49,32 @@ def test_bad_input_is_refused_before_writing(tmp_path, args, match):
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(ValueError, match="must end in .stl"):
         cad.export_layer([0.0, 1.0], [1.0, 1.0], 1.0, tmp_path / "x.step", tmp_path / "x.obj")
+
+
+def _geo(*args):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "geo", *args], capture_output=True, text=True, env=env, cwd=root,
+                          timeout=300)
+
+
+def test_geo_cad_writes_the_scenes_layer(tmp_path):
+    """`python -m geo cad SCENE --out DIR`: the scene's design layer at full width 2W; layer.csv is
+    the profile, and the STEP file's volume is 2W times its trapezoidal area."""
+    import json
+    out = tmp_path / "cad"
+    r = _geo("cad", "scenes/fig3b-table1-wL10.toml", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == \
+        ["cad.json", "layer.csv", "layer.step", "layer.stl"]
+    prof = np.loadtxt(out / "layer.csv", delimiter=",", skiprows=1)
+    info = json.loads((out / "cad.json").read_text())
+    assert info["width_mm"] == pytest.approx(10.0) and info["length_mm"] == pytest.approx(100.0)
+    back = cad.read_back(out / "layer.step", out / "layer.stl")
+    assert back["step_volume_mm3"] == pytest.approx(10.0 * np.trapezoid(prof[:, 1], prof[:, 0]), rel=1e-3)
+    r2 = _geo("cad", "scenes/fig3b-table1-2d.toml", "--out", str(tmp_path / "x"))
+    assert r2.returncode == 1 and "--width-mm" in r2.stderr and not (tmp_path / "x").exists()
