@@ -502,9 +502,8 @@ def _extended(config, info):
     except Exception as exc:
         info["extended_model"] = dict(error=f"{type(exc).__name__}: {exc}")
         return None
-    info["extended_model"] = None if ext is None else dict(ext.layer_model, solve_time_s=ext.wall_time_s)
-    if ext is None:
-        info["extended_model"] = dict(error="nu = 1/2: the extended layer needs nu < 1/2")
+    info["extended_model"] = dict(error="nu = 1/2: the extended layer needs nu < 1/2") if ext is None else \
+        dict(ext.layer_model, solve_time_s=ext.wall_time_s)
     return ext
 
 

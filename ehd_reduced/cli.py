@@ -254,6 +254,11 @@ def _json_settings(settings):
     return dict(settings, width="inf") if w is not None and not math.isfinite(w) else settings
 
 
+def _phi0_for_nu(phi0, system, nu):
+    """phi0 of the same system with another Poisson ratio: phi0 goes as 1 / (lambda + 2G)."""
+    return phi0 * system.M / system.with_(nu=nu).M
+
+
 def _cmd_predict(args) -> int:
     from . import params
     from .forward import solve
@@ -263,10 +268,8 @@ def _cmd_predict(args) -> int:
     sysm = params.system(args.system)
     t0 = time.perf_counter()
     kw = dict(gamma=res.gamma, kappa=res.kappa, phi0=res.phi0, p0_bar=res.p0_bar, x=res.x)
-    if args.nu is not None and args.nu != sysm.nu:  # the material changes lambda + 2G and so phi0
-        def confined(n):
-            return (1 - n) / ((1 + n) * (1 - 2 * n))
-        kw["phi0"] = res.phi0 * confined(sysm.nu) / confined(args.nu)
+    if args.nu is not None and args.nu != sysm.nu:
+        kw["phi0"] = _phi0_for_nu(res.phi0, sysm, args.nu)
     settings = _layer_settings(args, sysm)
     if args.layer_model == "winkler":
         r = solve(res.xi_at, res.b_over_H_at, **kw)
@@ -298,11 +301,7 @@ def _design_extended(args) -> int:
     sysm = params.system(args.system)
     settings = _layer_settings(args, sysm)
     start = sysm.dimensionless()
-    phi0 = start.phi0
-    if settings["nu"] != sysm.nu:
-        def confined(n):
-            return (1 - n) / ((1 + n) * (1 - 2 * n))
-        phi0 *= confined(sysm.nu) / confined(settings["nu"])
+    phi0 = start.phi0 if settings["nu"] == sysm.nu else _phi0_for_nu(start.phi0, sysm, settings["nu"])
     t0 = time.perf_counter()
     des = inverse_b_extended(res.gap_target, res.b_over_H_at, gamma=start.gamma, kappa=start.kappa, phi0=phi0,
                              beta=start.beta, x=res.x, **settings)

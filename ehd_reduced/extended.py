@@ -29,6 +29,7 @@ import numpy as np
 
 from . import _validate as v
 from . import layer as ly
+from . import model
 from ._coef import coefficient
 from .errors import ChannelClosedError, ConvergenceError
 from .forward import ForwardResult
@@ -64,9 +65,7 @@ def _layer(delta, kappa, nu, ends, degree, h_max, end_fraction):
     half = 1.0 / kappa
     ends_d = np.asarray(delta(np.array([-half, half])), float)
     edges = ly.element_edges(kappa, float(ends_d[0]), float(ends_d[1]), h_max=h_max, end_fraction=end_fraction)
-    nodes = np.empty(2 * len(edges) - 1)
-    nodes[0::2] = edges
-    nodes[1::2] = 0.5 * (edges[:-1] + edges[1:])
+    nodes = ly.p2_nodes(edges)
     d = np.asarray(delta(nodes), float)
     key = (kappa, nu, ends, degree, h_max, end_fraction, d.tobytes())
     lay = _LAYERS.get(key)
@@ -179,16 +178,14 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     g = gap_fn(xg)
     BB = bb_c(xg)
     if sec is None:
-        dpdx = -12.0 * (g + BB) / (g ** 3 * (g + 4 * BB))
+        dpdx = model.dpdx_of_gap(g, BB)
         q_mid = np.ones_like(g)
     else:
-        s = sec.shape(kw["delta"](xg))
-        G = 1.0 + a * (kappa / beta) * w_at(xg)[:, None] * s
-        c = G ** 3 * (G + 4 * BB[:, None]) / (G + BB[:, None])
-        cond = c @ sec.weights - ly.C_SIDE_WALL / kw["width_over_H"] * G[:, -1] * c[:, -1]
+        G = 1.0 + a * (kappa / beta) * w_at(xg)[:, None] * sec.shape(kw["delta"](xg))
+        cond, _, _ = ly.width_conductance(G, BB[:, None], sec.weights, ly.C_SIDE_WALL / kw["width_over_H"])
         dpdx = -12.0 / cond
-        q_mid = -dpdx * g ** 3 * (g + 4 * BB) / (g + BB) / 12.0  # local flux at the midplane
-    shear = 6.0 / (g * (g + 4.0 * BB)) * q_mid
+        q_mid = dpdx / model.dpdx_of_gap(g, BB)  # the midplane's flux (1 where the film is one slit)
+    shear = model.bottom_shear(g, BB) * q_mid
     est = np.finfo(float).eps * max(1.0, float(np.abs(p).max()))
     if estimate:
         lay2, sol2, _ = run(max(2, degree - 2), min(1.0, 2 * h_max), min(1.0, 2 * end_fraction))
@@ -271,7 +268,6 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     thick = d0.beta * d0.xi_at(xg)  # Delta / L on the grid
     history, best = [], None
     prev = None
-    step = None
 
     def forward(th):
         b = float(th.max())
@@ -356,7 +352,8 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
 
 
 def _smooth(x, y, width):
-    """y smoothed by a Gaussian of local standard deviation ``width`` (array on x; reflected ends)."""
+    """y smoothed by a Gaussian of local standard deviation ``width`` (array on x; near the ends
+    the kernel is cut at the domain and renormalised)."""
     out = np.empty_like(y)
     for i in range(len(x)):
         w = max(float(width[i]), 1e-12)

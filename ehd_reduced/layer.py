@@ -42,6 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.polynomial import legendre
 
+from . import model
 from .errors import ChannelClosedError
 
 ENDS = ("rollers", "free", "clamped")
@@ -180,6 +181,15 @@ def element_edges(kappa: float, delta_left: float, delta_right: float, *, h_max=
     return edges
 
 
+def p2_nodes(edges) -> np.ndarray:
+    """The P2 nodes of the elements with these edges: the edges and the midpoints, in order."""
+    edges = np.asarray(edges, float)
+    nodes = np.empty(2 * len(edges) - 1)
+    nodes[0::2] = edges
+    nodes[1::2] = 0.5 * (edges[:-1] + edges[1:])
+    return nodes
+
+
 @dataclass(frozen=True)
 class LayerMesh:
     edges: np.ndarray  # element edges in x
@@ -214,10 +224,7 @@ class Layer:
             dl, dr = float(delta(np.array([-half]))[0]), float(delta(np.array([half]))[0])
             edges = element_edges(kappa, dl, dr, h_max=h_max, end_fraction=end_fraction, growth=growth)
         edges = np.asarray(edges, float)
-        ne = len(edges) - 1
-        nodes = np.empty(2 * ne + 1)
-        nodes[0::2] = edges
-        nodes[1::2] = 0.5 * (edges[:-1] + edges[1:])
+        nodes = p2_nodes(edges)
         self.mesh = LayerMesh(edges, nodes, degree)
         self.kappa, self.nu, self.ends = float(kappa), float(nu), ends
         self.delta_nodes = np.asarray(delta(nodes), float)
@@ -256,7 +263,6 @@ class Layer:
         gx = gx.reshape(ne, 4, len(ty), -1)
         gy = gy.reshape(ne, 4, len(ty), -1)
         nl = gx.shape[-1]
-        self._node_of = None
         # strain of the local dofs: u dofs first (nl), then v dofs (nl)
         # eps_xx = u_x, eps_yy = v_y, gamma_xy = u_y + v_x
         ke = np.zeros((ne, 2 * nl, 2 * nl))
@@ -437,9 +443,7 @@ class CrossSection:
         # the span-wise quadrature of the width average: P2 (Simpson) on a mesh graded to the
         # sides at ``quad_fraction`` of the thinnest section's thickness
         e = element_edges(1.0, self.r[0], self.r[0], h_max=quad_h, end_fraction=quad_fraction)
-        z = np.empty(2 * len(e) - 1)
-        z[0::2] = e
-        z[1::2] = 0.5 * (e[:-1] + e[1:])
+        z = p2_nodes(e)
         self.z = 0.5 * (z - z[::-1])  # exactly symmetric
         wts = np.zeros(len(z))
         h = np.diff(e)
@@ -473,9 +477,19 @@ class CrossSection:
 # ------------------------------------------------------------------ the film on the layer
 def _film_f(g, bb):
     """-dp/dx of the film (lubrication with Navier slip bb = b/H) and its derivative in g."""
-    f = 12.0 * (g + bb) / (g ** 3 * (g + 4.0 * bb))
+    f = -model.dpdx_of_gap(g, bb)
     fg = f * (1.0 / (g + bb) - 3.0 / g - 1.0 / (g + 4.0 * bb))
     return f, fg
+
+
+def width_conductance(g, bb, weights, side_wall):
+    """The film's conductance averaged over the width, less the no-slip side walls' deficit:
+    sum_k w_k c(g_k) - side_wall g_e c(g_e), c(g) = g^3 (g + 4 bb) / (g + bb), g of shape
+    (points, span) with the side wall last, ``side_wall`` = C_SIDE_WALL / (W / H). Returns
+    (conductance, c, dc/dg)."""
+    c = g ** 3 * (g + 4 * bb) / (g + bb)
+    dc = c * (3 / g + 1 / (g + 4 * bb) - 1 / (g + bb))
+    return c @ weights - side_wall * g[:, -1] * c[:, -1], c, dc
 
 
 class FilmRangeError(ChannelClosedError):
@@ -520,13 +534,12 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
     """
     from scipy.linalg import solve_banded
 
-    from .errors import ChannelClosedError, ConvergenceError
+    from .errors import ConvergenceError
 
     nodes = layer.mesh.nodes
     e = layer.mesh.edges
     ne = len(e) - 1
     nxn = len(nodes)
-    q = layer.mesh.degree
     nf = len(layer.free)
     bd = layer.band()
     pos, ip, iu, lo, up, n = bd["pos"], bd["ip"], bd["iu"], bd["lo"], bd["up"], bd["n"]
@@ -534,7 +547,7 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
     # quadrature on the 2 ne sub-intervals [x_i, x_{i+1}]
     tq, wq = _gauss01(4)
     t = np.concatenate([0.5 * tq, 0.5 + 0.5 * tq])
-    N = np.stack([2 * (1 - t) * (0.5 - t), 4 * t * (1 - t), 2 * t * (t - 0.5)], 1)  # (8, 3)
+    N = _lagrange(np.array([0.0, 0.5, 1.0]), t)[0]  # (8, 3): the P2 shape functions at them
     h = np.diff(e)
     xq = e[:-1, None] + h[:, None] * t[None, :]
     bq = np.broadcast_to(np.asarray(bb(xq.ravel()), float).reshape(ne, 8) if callable(bb) else float(bb), (ne, 8))
@@ -565,11 +578,8 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
         if not np.all(g > 0):
             k = np.unravel_index(np.argmin(g), g.shape)
             raise ChannelClosedError(float(xq.ravel()[k[0]]), "extended layer model (across the width)")
-        b = bq.reshape(-1, 1)
-        c = g ** 3 * (g + 4 * b) / (g + b)
-        dc = c * (3 / g + 1 / (g + 4 * b) - 1 / (g + b))
+        cond, c, dc = width_conductance(g, bq.reshape(-1, 1), om, edge)
         ge, ce, dce = g[:, -1], c[:, -1], dc[:, -1]
-        cond = c @ om - edge * ge * ce
         if not np.all(cond > 0):
             k = int(np.argmin(cond))
             raise FilmRangeError(float(xq.ravel()[k]), (

@@ -136,7 +136,7 @@ def _oriented(xyz, tri):
     are one vertex (an STL has no connectivity). Raises if the surface is not closed (an edge
     not shared by exactly two triangles) or not orientable."""
     from collections import deque
-    pts, first, inv = np.unique(np.round(xyz, 9), axis=0, return_index=True, return_inverse=True)
+    _, first, inv = np.unique(np.round(xyz, 9), axis=0, return_index=True, return_inverse=True)
     pts = xyz[first]
     t = inv.reshape(-1)[tri].copy()
     edges = {}

@@ -88,8 +88,6 @@ def cmd_mesh(args) -> int:
 
 def cmd_cad(args) -> int:
     """The scene's layer for fabrication: DIR/layer.step, layer.stl, layer.csv, cad.json."""
-    import json
-
     import numpy as np
 
     from ehd_reduced._io import OutputDir, json_text

@@ -54,7 +54,6 @@ def _section_fe(r, nu, sides, nz=240, ny=24):
 def test_cross_section_against_dolfinx(r, nu, sides):
     z, fe = _section_fe(r, nu, sides)
     sec = ly.CrossSection((r, r * 1.01), nu=nu, sides=sides)
-    s = sec.shape([r])[0]
     ours = sec.shape_at(r, z)
     # both converge slowly at the corner where a free side meets the bonded platform (a stress
     # singularity): Q2 on 240 x 24 cells and degree 8 here differ by < 0.2 % of the centre value
