@@ -1,4 +1,4 @@
-"""``python -m ehd3d``: run a scene (under mpirun), the benchmark, or the validation.
+"""``python -m ehd3d``: run a scene (under mpirun), design a layer against it, the benchmark, or the validation.
 
     mpirun -n 2 python3 -m ehd3d run scenes/fig3b-table1-2d.toml --level coarse --out results/fig3b-2d
 
@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--memory-limit", type=float, metavar="GB",
                    help="refuse a level whose memory estimate exceeds GB (default: 90 %% of this machine's "
                         "memory, or EHD_MEMORY_LIMIT_GB)")
+    sub.add_parser("design", help="a layer whose 3D midplane gap meets a target (see ehd3d.design)", add_help=False)
+    sub.add_parser("design-report", help="ehd3d design for the appendix scenes, and the table", add_help=False)
     sub.add_parser("bench", help="cost and error per mesh level (see ehd3d.bench)", add_help=False)
     sub.add_parser("validate", help="the appendix scenes at several levels against the reduced model", add_help=False)
     sub.add_parser("layer-map", help="where the Winkler and extended layer models hold (see ehd3d.layer_map)",
@@ -58,6 +60,12 @@ def main(argv=None) -> int:
     if argv and argv[0] == "validate":
         from .validate import main as validate_main
         return validate_main(argv[1:])
+    if argv and argv[0] == "design-report":
+        from .design_report import main as report_main
+        return report_main(argv[1:])
+    if argv and argv[0] == "design":
+        from .design import main as design_main
+        return design_main(argv[1:])
     if argv and argv[0] == "layer-map":
         from .layer_map import main as map_main
         return map_main(argv[1:])

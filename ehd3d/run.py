@@ -534,6 +534,14 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, ext=None):
             max=float(np.abs(gm - ge).max()), l2=float(np.sqrt(np.trapezoid((gm - ge) ** 2, xm) / (xm[-1] - xm[0]))))
         cols.append("gap_extended")
         vals.append(ge)
+    target = scene.target() if scene.layer is not None else None
+    if target is not None:  # a given layer (ehd3d design's scene.toml): how far from the target it is
+        gt = np.asarray(target(xm), dtype=float) * np.ones_like(xm)
+        info["gap_difference_target"] = dict(
+            max=float(np.abs(gm - gt).max()), relative=float(np.abs(gm - gt).max() / np.abs(gt).max()),
+            at_x=float(xm[np.argmax(np.abs(gm - gt))]))
+        cols.append("gap_target")
+        vals.append(gt)
     # where the interface points are after the deformation (the gaps above are read at their
     # undeformed positions): comparisons on a grid fixed in space read these
     cols.append("x_deformed")

@@ -48,6 +48,12 @@ scene, so a scene holds only what its case needs)::
     flow_steps = 0             # [0] continuation in the flow rate (Q/n, 2Q/n, ..., Q, each from the last
                                # state): 0 = auto (one step; if the coupling fails, 4, then 16 steps); n in [1, 1000]
 
+    [layer]                    # optional: a given layer instead of the case's inverse-B design
+    profile = "layer.csv"      # the platform profile: CSV with header x_mm,delta_mm, x from -L to L
+                               # (mm, strictly increasing), Delta > 0 (mm); a relative path is read
+                               # from the scene file's directory. `ehd3d design` writes these.
+    p0_Pa = 123.4              # the outlet pressure p0* (Pa) that goes with the layer
+
     [output]                   # read by ehd3d
     fields = true              # [true] write velocity, pressure, displacement
     spanwise = true            # 3D only [true] the gap across z at x = 0
@@ -77,9 +83,11 @@ from ehd_reduced import cases as _cases
 from ehd_reduced import inverse_b as _inverse_b
 from ehd_reduced import system as _system
 from ehd_reduced.formula import Formula
+from ehd_reduced.params import Dimensionless
 
 __all__ = ["Scene", "CaseSpec", "GeometrySpec", "BoundarySpec", "MeshSpec", "Counts", "SolverSpec",
-           "OutputSpec", "FluidSpec", "load", "loads", "from_dict", "LEVELS", "SYSTEMS"]
+           "OutputSpec", "FluidSpec", "LayerSpec", "load", "loads", "from_dict", "dumps", "read_profile",
+           "LEVELS", "SYSTEMS"]
 
 SYSTEMS = ("table1", "table2")
 #: Mesh levels, each refining every direction of the previous one by RATIO.
@@ -178,6 +186,18 @@ class SolverSpec:
 
 
 @dataclass(frozen=True)
+class LayerSpec:
+    """``[layer]``: a given platform profile (x_mm, delta_mm samples, read from ``path``) and its
+    outlet pressure ``p0_Pa``, in place of the case's inverse-B design."""
+
+    profile: str  # as written in the scene file
+    path: str  # where it was read
+    x_mm: tuple = field(repr=False)
+    delta_mm: tuple = field(repr=False)
+    p0_Pa: float = 0.0
+
+
+@dataclass(frozen=True)
 class OutputSpec:
     """``[output]`` (read by ehd3d)."""
 
@@ -203,6 +223,7 @@ class Scene:
     solver: SolverSpec
     output: OutputSpec
     fluid: FluidSpec = FluidSpec()
+    layer: LayerSpec | None = None
 
     # -- the system
     @property
@@ -256,7 +277,9 @@ class Scene:
 
     # -- the design
     def design(self):
-        """The ehd_reduced CaseResult of this case and system (inverse B; cached).
+        """The ehd_reduced CaseResult of this case and system (inverse B; cached); with a
+        ``[layer]`` section, the forward solve of that layer (the paper's model, with the case's
+        slip) at its outlet pressure instead (:func:`_profile_design`).
 
         A custom ``target`` or ``slip`` that cannot be met or used (an infeasible
         target: InfeasibleTargetError; a value that is not finite or out of range:
@@ -264,12 +287,22 @@ class Scene:
         scene file and names the key, e.g. ``scenes/x.toml: [case] target: ...``."""
         c = self.case
         try:
+            if self.layer is not None:
+                return _profile_design(c.name, c.system, None if c.slip is None else c.slip.text,
+                                       self.layer.x_mm, self.layer.delta_mm, self.layer.p0_Pa, self.layer.path)
             return _design(c.name, c.system, None if c.target is None else c.target.text,
                            None if c.slip is None else c.slip.text)
         except ValueError as exc:
             key = _design_key(c, str(exc))
             exc.args = (f"{self.source}: [case] {key}: {exc}",) + exc.args[1:]
             raise
+
+    def target(self):
+        """The target gap of the case as a callable of the reduced x (the scene's custom
+        ``target``, else the case's own; None for the forward-only cases fig2a and fig3a)."""
+        if self.case.target is not None:
+            return self.case.target
+        return _cases.TARGETS.get(self.case.name)
 
     @property
     def kappa(self) -> float:
@@ -323,6 +356,9 @@ class Scene:
         for k in ("target", "slip"):
             if getattr(self.case, k) is not None:
                 d["case"][k] = getattr(self.case, k).text
+        if self.layer is not None:
+            d["layer"] = dict(profile=self.layer.path, p0_Pa=self.layer.p0_Pa, points=len(self.layer.x_mm),
+                              max_thickness_mm=max(self.layer.delta_mm), min_thickness_mm=min(self.layer.delta_mm))
         if g.dimension == 3:
             d["geometry"].update(width=g.width, symmetry=g.symmetry)
             d["boundary"].update(layer_sides=self.boundary.layer_sides, fluid_sides=self.boundary.fluid_sides)
@@ -350,6 +386,108 @@ def _design(name, system_name, target_text, slip_text):
     return _cases.CaseResult(name=name, title=f"{base.title} (custom {' and '.join(custom)})", system=system_name,
                              steps=steps, forward=des.forward, groups=d, design=des,
                              slip_design=base.slip_design if slip_text is None else None)
+
+
+@functools.lru_cache(maxsize=32)
+def _profile_design(name, system_name, slip_text, x_mm, delta_mm, p0_Pa, path):
+    """A CaseResult for a given layer: the forward solve (the paper's Winkler layer) of the
+    profile Delta(x*) (mm samples) with the case's slip (or the custom one) at the outlet
+    pressure p0_Pa. beta = max Delta / L and phi0 = the system's phi0 x beta / the system's beta
+    (phi0 grows with the layer); p0_bar = p0_Pa / the pressure scale."""
+    from scipy.interpolate import PchipInterpolator
+
+    from ehd_reduced import solve
+    sysm = _system(system_name)
+    d = sysm.dimensionless()
+    L_mm = 1e3 * sysm.L
+    x = np.asarray(x_mm, dtype=float)
+    delta = np.asarray(delta_mm, dtype=float)
+    beta = float(delta.max()) / L_mm
+    xr = x / (d.kappa * L_mm)
+    xr[0], xr[-1] = -1.0 / d.kappa, 1.0 / d.kappa  # the ends are checked to 1e-6 L on reading
+    xi_at = PchipInterpolator(xr, delta / delta.max())
+    slip = Formula(slip_text) if slip_text is not None else _cases.run(name, system_name).b_over_H_at
+    groups = Dimensionless(gamma=d.gamma, kappa=d.kappa, beta=beta, phi0=d.phi0 * beta / d.beta,
+                           p0_bar=p0_Pa / sysm.pressure_scale)
+    fwd = solve(xi_at, slip, gamma=groups.gamma, kappa=groups.kappa, phi0=groups.phi0, p0_bar=groups.p0_bar)
+    return _cases.CaseResult(name=name, title=f"{_cases.TITLES[name]} (layer from {path})", system=system_name,
+                             steps=(f"the layer profile of {path} ({len(x)} points) at p0 = {p0_Pa:.9g} Pa",
+                                    "forward solve (Winkler) of that layer with the case's slip"),
+                             forward=fwd, groups=groups)
+
+
+def read_profile(path, L_mm: float, source: str = "") -> tuple[tuple, tuple]:
+    """The x_mm, delta_mm columns of a layer profile CSV (header ``x_mm,delta_mm``), checked:
+    at least 4 rows, x strictly increasing from -L to L (to 1e-6 L), Delta finite and > 0.
+    ValueError naming the file and line."""
+    where = f"{source}: [layer] profile: {path}"
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{where}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+    rows = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip()]
+    if not rows or [c.strip() for c in rows[0][1].split(",")] != ["x_mm", "delta_mm"]:
+        raise ValueError(f"{where}: the first line must be the header x_mm,delta_mm")
+    x, d = [], []
+    for n, ln in rows[1:]:
+        cells = ln.split(",")
+        try:
+            if len(cells) != 2:
+                raise ValueError
+            a, b = float(cells[0]), float(cells[1])
+        except ValueError:
+            raise ValueError(f"{where}: line {n}: expected two numbers x_mm,delta_mm; got {ln!r}") from None
+        if not (math.isfinite(a) and math.isfinite(b) and b > 0):
+            raise ValueError(f"{where}: line {n}: x must be finite and Delta finite and > 0 (mm); got {ln!r}")
+        if x and a <= x[-1]:
+            raise ValueError(f"{where}: line {n}: x must increase strictly; {a!r} follows {x[-1]!r}")
+        x.append(a)
+        d.append(b)
+    if len(x) < 4:
+        raise ValueError(f"{where}: needs at least 4 points; got {len(x)}")
+    if abs(x[0] + L_mm) > 1e-6 * L_mm or abs(x[-1] - L_mm) > 1e-6 * L_mm:
+        raise ValueError(f"{where}: x must run from -L to L = {L_mm:g} mm (the channel); got {x[0]!r} to {x[-1]!r}")
+    return tuple(x), tuple(d)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"a scene value must be finite; got {v!r}")
+        return repr(v)
+    if isinstance(v, str):
+        if any(ord(c) < 0x20 or ord(c) == 0x7F for c in v):
+            raise ValueError(f"a scene string must not hold control characters; got {v!r}")
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    raise ValueError(f"a scene value must be a number, string or boolean; got {v!r}")
+
+
+def dumps(data: dict, header: str = "") -> str:
+    """TOML text of a scene given as a dict of sections (tables of numbers, strings, booleans
+    and sub-tables, as :func:`from_dict` takes): what ``ehd3d design`` writes. ``header``: comment
+    lines on top. ``from_dict(tomllib.loads(dumps(d)))`` equals ``from_dict(d)``."""
+    out = [f"# {ln}" if ln else "#" for ln in header.splitlines()]
+
+    def table(name, t):
+        subs = []
+        out.append(("\n" if out else "") + f"[{name}]")
+        for k, v in t.items():
+            if isinstance(v, dict):
+                subs.append((f"{name}.{k}", v))
+            else:
+                out.append(f"{k} = {_toml_value(v)}")
+        for n, sub in subs:
+            table(n, sub)
+
+    for name, t in data.items():
+        if not isinstance(t, dict):
+            raise ValueError(f"section {name!r} must be a table; got {t!r}")
+        table(name, t)
+    return "\n".join(out) + "\n"
 
 
 def _design_key(case, msg: str) -> str:
@@ -453,7 +591,7 @@ def loads(text: str, source: str = "<string>") -> Scene:
 def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
     """Validate a scene given as a dict of sections (as tomllib returns)."""
     top = _Reader(source, "", data)
-    known = ("case", "geometry", "boundary", "mesh", "fluid", "solver", "output")
+    known = ("case", "geometry", "boundary", "mesh", "fluid", "solver", "output", "layer")
     for key in list(top.table):
         if key not in known:
             raise ValueError(f"{source}: unknown section [{key}]; known sections: {', '.join(known)}")
@@ -541,5 +679,17 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
     output = OutputSpec(fields=r.take("fields", bool, True), spanwise=spanwise, png=r.take("png", bool, True))
     r.done()
 
+    r = sect["layer"]
+    layer = None
+    if "layer" in top.table:
+        prof = r.take("profile", str, required=True)
+        p0 = r.take("p0_Pa", float, required=True)
+        r.done()
+        path = Path(prof)
+        if not path.is_absolute() and not source.startswith("<"):
+            path = Path(source).parent / path
+        xs, ds = read_profile(path, 1e3 * _system(case.system).L, source)
+        layer = LayerSpec(profile=prof, path=str(path), x_mm=xs, delta_mm=ds, p0_Pa=p0)
+
     return Scene(source=source, case=case, geometry=geometry, boundary=boundary, mesh=mesh, fluid=fluid, solver=solver,
-                 output=output)
+                 output=output, layer=layer)

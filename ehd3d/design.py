@@ -1,0 +1,503 @@
+"""``python -m ehd3d design``: a layer whose 3D (or 2D) midplane gap meets a target, checked by
+the reference itself, and the files to make it.
+
+    mpirun -n 2 python3 -m ehd3d design scenes/fig3b-table1-wL.toml --level medium --out results/design
+
+The loop (output space mapping, with the reduced model as the approximate sensitivity):
+
+1. Start from the reduced model's layer for the scene's case and target: inverse B with the
+   extended layer (ehd_reduced.extended: the scene's nu, layer ends and, in 3D, W and the layer's
+   side faces), or with the paper's Winkler layer where the extended one does not apply.
+2. Solve the layer with ehd3d (a whole ``ehd3d run`` of a scene file that holds the layer, at the
+   loop's level) and measure its midplane gap g against the target T:
+   error = max |g - T| / max T over the interface nodes.
+3. Correct: the reduced model R of the current layer plus the 3D defect is the next reduced
+   target, T' = R + omega (T - g), and the reduced inverse, started from the current layer,
+   gives the next layer and outlet pressure (omega = 1, halved from the best layer when the error
+   grows). The system's data (E, nu, mu, Q, L, H, W, boundary conditions) stay fixed; the layer
+   is floored at the scene's thin_floor, as the mesh would.
+4. When the error at the loop's level is within the tolerance, solve the same layer on the next
+   finer level (the confirmation); if that misses, correct with the confirmation level's defect
+   and solve there again. The design is done when a confirmation-level solve meets the
+   tolerance; its error is the design's. Every 3D solve counts as an iteration; past
+   ``--max-iterations`` the design fails (exit 1) with its history.
+
+A target the reduced model cannot reach (a negative thickness, or suction) is refused before
+any 3D solve (exit 2) with where and why; a correction the reduced inverse cannot meet ends the
+loop with the same kind of message (exit 1).
+
+Output (built beside --out and swapped in whole): design.json (``converged``, ``iterations``,
+``final_error``, the history, the errors at both levels, the reduced model's own error, the
+system, ``p0_Pa``), layer.csv (``x_mm,delta_mm``), scene.toml (``ehd3d run DIR/scene.toml``
+gives the confirmed gap; its run.json has ``gap_difference_target``), gap.png, layer.step and
+layer.stl (the full-width solid in mm, geo.cad), and iterations/ (each solve's scene, layer and
+run.json).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEFAULT_TOLERANCE = 0.005
+DEFAULT_MAX_ITERATIONS = 8
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a design checks before anything is built: the base scene (with the custom target),
+    its TOML tables, the target, the levels, the tolerance and the reduced model."""
+
+    scene: Any = field(repr=False)
+    tables: dict = field(repr=False)
+    scene_file: str
+    target: Any = field(repr=False)  # callable of the reduced x
+    target_text: str | None
+    loop_level: str
+    confirm_level: str
+    tolerance: float
+    max_iterations: int
+    fluid_model: str
+    model: str  # the reduced model: "extended" | "winkler"
+    model_note: str
+    width_mm: float  # the CAD layer's full width
+    memory_limit_gb: float | None
+    x: np.ndarray = field(repr=False)  # the reduced grid
+    controls: np.ndarray = field(repr=False)  # the loop level's x nodes, reduced x: the fit's control points
+
+    @property
+    def L_mm(self) -> float:
+        return 1e3 * self.scene.L
+
+
+def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_model, width_mm, ranks,
+                   memory_limit_gb) -> Plan:
+    import geo
+    from geo import resources
+    from geo.scene import FLUID_MODELS, LEVELS, from_dict
+    from ehd_reduced.extended import check_layer_args
+
+    if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and 1e-5 <= tolerance <= 0.5):
+        raise ValueError(f"--tolerance must lie in [1e-05, 0.5] (max |gap - target| / max target); got {tolerance!r}")
+    if not (isinstance(max_iterations, int) and 1 <= max_iterations <= 50):
+        raise ValueError(f"--max-iterations must be an integer in [1, 50]; got {max_iterations!r}")
+    if fluid_model is not None and fluid_model not in FLUID_MODELS:
+        raise ValueError(f"--fluid-model must be one of {', '.join(FLUID_MODELS)}; got {fluid_model!r}")
+    base = geo.load(scene_path)  # the file's own errors first, named by file, section and key
+    if base.layer is not None:
+        raise ValueError(f"{scene_path}: [layer] is given: a design starts from the case and its target; use the "
+                         f"scene the layer was designed from, or remove [layer]")
+    tables = tomllib.loads(Path(scene_path).read_text(encoding="utf-8"))
+    if target is not None:
+        tables.setdefault("case", {})["target"] = target
+    if fluid_model is not None:
+        tables.setdefault("fluid", {})["model"] = fluid_model
+    scene = from_dict(tables, str(scene_path))
+    if scene.target() is None:
+        raise ValueError(f"{scene_path}: [case] target: case {scene.case.name!r} is a forward case without a target "
+                         f"gap; give one with --target FORMULA")
+    level = level or scene.mesh.level
+    if level not in LEVELS:
+        raise ValueError(f"--level must be one of {', '.join(LEVELS)}; got {level!r}")
+    if level == LEVELS[-1]:
+        raise ValueError(f"--level {level} has no finer level to confirm the design on; the loop's level must be one "
+                         f"of {', '.join(LEVELS[:-1])}")
+    confirm = LEVELS[LEVELS.index(level) + 1]
+    resources.check(scene, confirm, ranks=ranks, what="solve", limit_gb=memory_limit_gb)
+    if scene.dimension == 3:
+        full = 2e3 * scene.W
+        if width_mm is not None and abs(width_mm - full) > 1e-9 * full:
+            raise ValueError(f"--width-mm is the 3D scene's own full width 2W = {full:g} mm; got {width_mm!r}")
+        width_mm = full
+    elif width_mm is None:
+        width_mm = 2e3 * scene.L
+    elif not (math.isfinite(width_mm) and width_mm > 0):
+        raise ValueError(f"--width-mm (the 2D layer's full width for its CAD files, mm) must be > 0; got {width_mm!r}")
+    width = math.inf if scene.dimension == 2 else scene.geometry.width
+    try:
+        check_layer_args(scene.nu, scene.boundary.layer_ends, width, scene.boundary.layer_sides or "free")
+        model, note = "extended", ("ehd_reduced.extended: the layer's plane-strain elasticity with its "
+                                   f"{scene.boundary.layer_ends} ends"
+                                   + ("" if scene.dimension == 2 else
+                                      f" and its cross-section (W/L = {width:g}, {scene.boundary.layer_sides} sides)")
+                                   + f", nu = {scene.nu:g}")
+    except ValueError as exc:
+        model, note = "winkler", f"the paper's Winkler layer (the extended one does not apply: {exc})"
+    from geo.mesh import _x_nodes
+    controls = _x_nodes(scene, scene.mesh.counts(level)) / (scene.kappa * 1e3 * scene.L)
+    controls[0], controls[-1] = -1.0 / scene.kappa, 1.0 / scene.kappa
+    return Plan(scene=scene, tables=tables, scene_file=str(scene_path), target=scene.target(),
+                target_text=target, loop_level=level, confirm_level=confirm, tolerance=float(tolerance),
+                max_iterations=max_iterations, fluid_model=scene.fluid.model, model=model, model_note=note,
+                width_mm=float(width_mm), memory_limit_gb=memory_limit_gb,
+                x=np.linspace(-1.0 / scene.kappa, 1.0 / scene.kappa, 1001), controls=controls)
+
+
+# ------------------------------------------------------------------ the reduced model
+@dataclass
+class Layer:
+    """A layer of the loop: thickness Delta / L on the reduced grid, its outlet pressure, and the
+    reduced model's gap of it (on the grid) and the correction that made it."""
+
+    thick: np.ndarray
+    p0_bar: float
+    reduced_gap: np.ndarray
+    note: str = ""
+
+
+def _forward(plan: Plan, thick: np.ndarray, p0_bar: float):
+    """The reduced model's forward solve of the layer Delta / L = ``thick`` (on the grid) at the
+    outlet pressure p0_bar: an ehd_reduced ForwardResult."""
+    import ehd_reduced as er
+    from ehd_reduced.extended import solve_extended
+    sc = plan.scene
+    d = sc.system.dimensionless()
+    b = float(thick.max())
+    kw = dict(gamma=d.gamma, kappa=d.kappa, phi0=d.phi0 / d.beta * b, p0_bar=p0_bar, x=plan.x)
+    if plan.model == "extended":
+        return solve_extended(thick / b, sc.design().b_over_H_at, beta=b, nu=sc.nu, ends=sc.boundary.layer_ends,
+                              width=math.inf if sc.dimension == 2 else sc.geometry.width,
+                              sides=sc.boundary.layer_sides or "free", estimate=False, **kw)
+    return er.solve(thick / b, sc.design().b_over_H_at, **kw)
+
+
+def _start(plan: Plan) -> Layer:
+    """The reduced model's layer for the target: the paper's inverse B (smooth; its outlet
+    pressure is the design's), for a finite width divided by the cross-section's midplane
+    deflection factor (ehd_reduced.extended's narrow-section start), refined by :func:`_fit`.
+    The extended inverse's own thickness corrections are not used: they make end features
+    finer than the 3D mesh holds. An infeasible target raises here, before any 3D solve."""
+    import ehd_reduced as er
+    from ehd_reduced.errors import InfeasibleTargetError
+    from ehd_reduced.extended import inverse_b_extended
+    sc = plan.scene
+    d = sc.system.dimensionless()
+    common = dict(gamma=d.gamma, kappa=d.kappa, phi0=d.phi0, beta=d.beta, x=plan.x)
+    try:
+        if plan.model == "extended":
+            des = inverse_b_extended(plan.target, sc.design().b_over_H_at, nu=sc.nu, ends=sc.boundary.layer_ends,
+                                     width=math.inf if sc.dimension == 2 else sc.geometry.width,
+                                     sides=sc.boundary.layer_sides or "free", max_iter=1, accept=("miss",), **common)
+        else:
+            des = er.inverse_b(plan.target, sc.design().b_over_H_at, **common)
+    except InfeasibleTargetError as exc:
+        raise ValueError(f"{plan.scene_file}: [case] target: {exc}") from None
+    thick = _floored(plan, des.beta * np.asarray(des.xi, dtype=float))
+    layer = Layer(thick=thick, p0_bar=float(des.p0_bar), reduced_gap=np.asarray(des.gap, dtype=float))
+    T = np.asarray(plan.target(plan.x), dtype=float) * np.ones_like(plan.x)
+    return _fit(plan, T, layer)
+
+
+def _floored(plan: Plan, thick: np.ndarray) -> np.ndarray:
+    """The layer with the mesh's thin-spot floor applied (what the 3D solve meshes)."""
+    return np.maximum(thick, plan.scene.mesh.thin_floor * thick.max())
+
+
+#: the fit's smoothness weight and its largest factor (e^4)
+SMOOTHING, MAX_LOG_FACTOR = 1e-3, 4.0
+
+
+def _fit(plan: Plan, target: np.ndarray, base: Layer) -> Layer:
+    """The layer base x exp(s(x)), s a PCHIP through values at the loop level's x nodes (the
+    correction has the resolution of the mesh that judges it: a finer feature the 3D mesh could
+    not hold, the reduced model would trust), whose reduced-model gap
+    is nearest ``target`` (samples on the grid) in least squares (scipy.optimize.least_squares,
+    trust-region reflective, finite-difference Jacobian; a small penalty on the second
+    differences of s keeps the correction smooth), at base's outlet pressure. The reduced
+    model's own miss of ``target`` is in ``note`` (the 3D loop judges the layer)."""
+    from scipy.interpolate import PchipInterpolator
+    from scipy.optimize import least_squares
+
+    from ehd_reduced.errors import ChannelClosedError, ConvergenceError
+    x = plan.x
+    xc = plan.controls
+    scale = float(np.abs(target).max())
+    cache = {}
+
+    def layer(c):
+        return _floored(plan, base.thick * np.exp(PchipInterpolator(xc, c)(x)))
+
+    def residual(c):
+        key = c.tobytes()
+        if key not in cache:
+            try:
+                cache.clear()
+                cache[key] = (_forward(plan, layer(c), base.p0_bar).gap - target) / scale
+            except (ChannelClosedError, ConvergenceError):  # a trial that closes the channel: far off
+                cache[key] = np.full_like(x, 1.0)
+        return np.concatenate([cache[key], SMOOTHING * np.diff(c, 2)])
+
+    c0 = np.zeros(xc.size)
+    r0 = float(np.abs(residual(c0)[: x.size]).max())
+    res = least_squares(residual, c0, method="trf", diff_step=1e-3, bounds=(-MAX_LOG_FACTOR, MAX_LOG_FACTOR),
+                        xtol=1e-8, ftol=1e-8, gtol=1e-8, max_nfev=60)
+    c = res.x if float(np.abs(res.fun[: x.size]).max()) < r0 else c0
+    thick = layer(c)
+    f = _forward(plan, thick, base.p0_bar)
+    miss = float(np.abs(f.gap - target).max()) / scale
+    i = int(np.argmax(np.abs(f.gap - target)))
+    note = (f"reduced-model fit: max |gap - target| = {miss:.2g} x max target at x = {x[i]:.3g} (from {r0:.2g}; "
+            f"{res.nfev} evaluations, largest factor {math.exp(float(np.abs(c).max())):.3g})")
+    return Layer(thick=thick, p0_bar=base.p0_bar, reduced_gap=np.asarray(f.gap, dtype=float),
+                 note=(base.note + "; " if base.note else "") + note)
+
+
+# ------------------------------------------------------------------ files
+def _profile(plan: Plan, layer: Layer):
+    """(x_mm, delta_mm, p0_Pa) of a layer."""
+    x_mm = plan.x * plan.scene.kappa * plan.L_mm
+    x_mm[0], x_mm[-1] = -plan.L_mm, plan.L_mm
+    return x_mm, layer.thick * plan.L_mm, layer.p0_bar * plan.scene.system.pressure_scale
+
+
+def _write_layer_csv(path: Path, x_mm, delta_mm):
+    from ehd_reduced._io import write_text
+    write_text(path, "x_mm,delta_mm\n" + "".join(f"{a:.12g},{b:.12g}\n" for a, b in zip(x_mm, delta_mm)))
+
+
+def _scene_text(plan: Plan, p0_Pa: float, level: str, quiet: bool) -> str:
+    """The TOML of a scene holding the layer (layer.csv beside it) at ``level``."""
+    from geo.scene import dumps
+    t = {k: dict(v) if isinstance(v, dict) else v for k, v in plan.tables.items()}
+    t["mesh"] = dict(t.get("mesh", {}), level=level)
+    t["fluid"] = dict(t.get("fluid", {}), model=plan.fluid_model)
+    if quiet:
+        t["output"] = dict(t.get("output", {}), fields=False, png=False)
+    t["layer"] = dict(profile="layer.csv", p0_Pa=float(p0_Pa))
+    header = (f"Written by `python3 -m ehd3d design {plan.scene_file}`: the scene with the designed layer\n"
+              f"(layer.csv beside this file: x_mm,delta_mm) and its outlet pressure. The target gap is\n"
+              f"[case]'s; `python3 -m ehd3d run` of this file reports gap_difference_target in run.json.")
+    return dumps(t, header)
+
+
+def _write_scene(plan: Plan, where: Path, layer: Layer, level: str, quiet: bool) -> Path:
+    from ehd_reduced._io import write_text
+    where.mkdir(parents=True, exist_ok=True)
+    x_mm, d_mm, p0 = _profile(plan, layer)
+    _write_layer_csv(where / "layer.csv", x_mm, d_mm)
+    write_text(where / "scene.toml", _scene_text(plan, p0, level, quiet))
+    return where / "scene.toml"
+
+
+def _read_gap(path: Path):
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    head = path.read_text().splitlines()[0].split(",")
+    return data[:, head.index("x")], data[:, head.index("gap_3d")]
+
+
+# ------------------------------------------------------------------ the loop
+def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TOLERANCE,
+           max_iterations=DEFAULT_MAX_ITERATIONS, fluid_model=None, width_mm=None, memory_limit_gb=None,
+           comm=None) -> dict:
+    """Design a layer (module docstring); returns the design.json dictionary on every rank."""
+    from mpi4py import MPI
+
+    from geo.parallel import RunError, agreed, on_root, output_dir
+
+    from .run import run as run_scene
+
+    comm = MPI.COMM_WORLD if comm is None else comm
+    log = (lambda *a: print(*a, flush=True)) if comm.rank == 0 else (lambda *a: None)
+    t_start = time.perf_counter()
+    plan = agreed(comm, _check_options, scene_path, target, level, tolerance, max_iterations, fluid_model,
+                  width_mm, comm.size, memory_limit_gb, code=2)
+    t0 = time.perf_counter()
+    layer = on_root(comm, _start, plan, code=2, catch=(ValueError, RuntimeError))
+    t_reduced = time.perf_counter() - t0
+    T = np.asarray(plan.target(plan.x), dtype=float) * np.ones_like(plan.x)
+    log(f"ehd3d design: {Path(plan.scene_file).name}: reduced model {plan.model} ({t_reduced:.2f} s); loop at "
+        f"{plan.loop_level}, confirmation at {plan.confirm_level}, tolerance {plan.tolerance:g}")
+
+    with output_dir(comm, out_dir, "ehd3d design", code=2) as out:
+        tmp = Path(out.tmp)
+        history, states = [], []
+        lvl, omega, error, first = plan.loop_level, 1.0, None, {}
+        while True:
+            k = len(history)
+            if k >= plan.max_iterations:
+                error = (f"the design did not meet the tolerance {plan.tolerance:g} on the {plan.confirm_level} "
+                         f"level within {plan.max_iterations} iterations (errors: "
+                         + ", ".join(f"{h['error']:.3g} ({h['level']})" for h in history) + ")")
+                break
+            same_layer = [s for s in states if s["level"] == lvl and np.array_equal(s["layer"].thick, layer.thick)
+                          and s["layer"].p0_bar == layer.p0_bar]
+            if same_layer:
+                error = (f"the design stalled after {k} iterations: the reduced model's fit returned a layer already "
+                         f"solved on the {lvl} level (error {same_layer[0]['err']:.3g}; errors: "
+                         + ", ".join(f"{h['error']:.3g} ({h['level']})" for h in history) + "); the target is "
+                         "out of the layer's reach where it misses (see at_x in the history)")
+                break
+            t_it = time.perf_counter()
+            where = tmp / "iterations" / f"{k:02d}-{lvl}"
+            scene_k = on_root(comm, _write_scene, plan, where, layer, lvl, True)
+            log(f"ehd3d design: iteration {k}: {lvl} level, p0 = {layer.p0_bar * plan.scene.system.pressure_scale:.6g}"
+                f" Pa, max Delta = {layer.thick.max() * plan.L_mm:.6g} mm")
+            info = run_scene(scene_k, where / "run", level=lvl, comm=comm, memory_limit_gb=plan.memory_limit_gb)
+            if not info["converged"]:
+                error = f"iteration {k}: the {lvl}-level solve failed: {info.get('error')}"
+                history.append(dict(iteration=k, level=lvl, error=None, converged=False,
+                                    wall_time_s=time.perf_counter() - t_it))
+                break
+            xs, gs = on_root(comm, _read_gap, where / "run" / "gap_midplane.csv")
+            Ts = np.asarray(plan.target(xs), dtype=float) * np.ones_like(xs)
+            err = float(np.abs(gs - Ts).max() / np.abs(Ts).max())
+            g_on_x = np.interp(plan.x, xs, gs)
+            states.append(dict(layer=layer, g=g_on_x, err=err, level=lvl, x3d=xs, g3d=gs))
+            first.setdefault(lvl, states[-1])
+            x_mm, d_mm, p0 = _profile(plan, layer)
+            history.append(dict(iteration=k, level=lvl, error=err, at_x=float(xs[np.argmax(np.abs(gs - Ts))]),
+                                converged=True, wall_time_s=time.perf_counter() - t_it,
+                                solve_time_s=info["wall_time_s"], p0_Pa=p0, max_thickness_mm=float(d_mm.max()),
+                                min_thickness_mm=float(d_mm.min()), omega=omega, reduced_note=layer.note,
+                                run=str(Path("iterations") / where.name / "run")))
+            log(f"ehd3d design: iteration {k}: max |gap - target| / max target = {err:.3g} ({lvl})")
+            if err <= plan.tolerance:
+                if lvl == plan.confirm_level:
+                    break
+                lvl = plan.confirm_level  # confirm the same layer on the finer level
+                continue
+            if len(history) >= plan.max_iterations:
+                continue
+            # the base of the correction: this layer, or the best one of this level when the error grew
+            same = [s for s in states if s["level"] == lvl]
+            best = min(same, key=lambda s: s["err"])
+            if best is not states[-1]:
+                omega = max(0.25, 0.5 * omega)
+            base = best
+            shifted = base["layer"].reduced_gap + omega * (T - base["g"])
+            try:
+                layer = on_root(comm, _correct, plan, shifted, base["layer"], catch=(Exception,))
+            except RunError as exc:  # on every rank: the reduced inverse refused the corrected target
+                error = f"iteration {k}: the reduced model cannot make the corrected layer: {exc}"
+                break
+
+        converged = error is None
+        final = states[-1] if states else None
+        record = dict(converged=converged, error=error, iterations=len(history),
+                      final_error=final["err"] if converged else None,
+                      tolerance=plan.tolerance, loop_level=plan.loop_level, confirm_level=plan.confirm_level,
+                      errors_by_level={lv: min((s["err"] for s in states if s["level"] == lv), default=None)
+                                       for lv in (plan.loop_level, plan.confirm_level)},
+                      reduced_model=dict(model=plan.model, note=plan.model_note, design_time_s=t_reduced,
+                                         error_3d={lv: s["err"] for lv, s in first.items()}),
+                      history=history, scene_file=plan.scene_file, case=plan.scene.case.name,
+                      target=plan.target_text or getattr(plan.target, "text", None) or f"the {plan.scene.case.name} "
+                      "case's target", fluid_model=plan.fluid_model, system=_system_record(plan.scene))
+        if converged:
+            _, d_mm, p0 = _profile(plan, final["layer"])
+            record.update(p0_Pa=p0, beta=float(final["layer"].thick.max()), max_thickness_mm=float(d_mm.max()),
+                          min_thickness_mm=float(d_mm.min()))
+            cad = on_root(comm, _write_final, plan, tmp, final, first.get(plan.loop_level), T)
+            record["cad"] = cad
+        record["wall_time_s"] = time.perf_counter() - t_start
+        on_root(comm, _write_record, tmp / "design.json", record)
+        if converged or not out.previous:
+            out.commit()
+        if converged:
+            log(f"ehd3d design: met {plan.tolerance:g} on the {plan.confirm_level} level (error "
+                f"{record['final_error']:.3g}) in {len(history)} iterations, {record['wall_time_s']:.0f} s; wrote "
+                f"{out.target}")
+        else:
+            log(f"ehd3d design: FAILED: {error}")
+            log("ehd3d design: " + (f"the previous result in {out.target} is left as it was" if out.previous else
+                                    f"the failed design's record is {Path(out.target) / 'design.json'}"))
+        return record
+
+
+def _correct(plan: Plan, shifted: np.ndarray, base: Layer) -> Layer:
+    """The next layer: the reduced model's fit of the shifted target, from the base layer."""
+    return _fit(plan, shifted, Layer(thick=base.thick, p0_bar=base.p0_bar, reduced_gap=base.reduced_gap))
+
+
+def _system_record(scene) -> dict:
+    s = scene.system
+    b = scene.boundary
+    return dict(name=scene.case.system, E_Pa=s.E, nu=s.nu, mu_Pa_s=s.mu, rho_kg_m3=s.rho, Q_m2_s=s.Q, L_m=s.L,
+                H_m=s.H, W_m=scene.W, dimension=scene.dimension, symmetry=scene.symmetry if scene.dimension == 3 else None,
+                layer_ends=b.layer_ends, layer_sides=b.layer_sides, fluid_sides=b.fluid_sides,
+                bottom="navier-slip" if scene.has_slip else "no-slip")
+
+
+def _write_record(path: Path, record: dict):
+    from ehd_reduced._io import write_json
+    write_json(path, record, indent=1, default=float)
+
+
+def _write_final(plan: Plan, tmp: Path, final: dict, start: dict | None, T: np.ndarray) -> dict:
+    """layer.csv, scene.toml, gap.png, layer.step, layer.stl of the final layer (rank 0)."""
+    from ehd_reduced._io import write_text
+    from geo import cad
+    x_mm, d_mm, p0 = _profile(plan, final["layer"])
+    _write_layer_csv(tmp / "layer.csv", x_mm, d_mm)
+    write_text(tmp / "scene.toml", _scene_text(plan, p0, plan.confirm_level, False))
+    info = cad.export_layer(x_mm, d_mm, plan.width_mm, tmp / "layer.step", tmp / "layer.stl")
+    _gap_png(tmp / "gap.png", plan, final, start, T)
+    return dict(info, width_mm=plan.width_mm, length_mm=2 * plan.L_mm,
+                note="y = 0 is the face that lines the channel, y = Delta(x) the face bonded to the platform (the "
+                     "mould's profile); x from -L (inlet) to L (outlet), z across the full width"
+                     + ("" if plan.scene.dimension == 3 else "; a 2D design is plane strain: the width is "
+                        "--width-mm (default 2L)"))
+
+
+def _gap_png(path: Path, plan: Plan, final: dict, start: dict | None, T: np.ndarray):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ehd_reduced._io import atomic_path
+    fig, (ax, ay) = plt.subplots(2, 1, figsize=(7.0, 6.0), sharex=True, height_ratios=(2, 1))
+    ax.plot(plan.x, T, "k-", lw=2.5, alpha=0.35, label="target")
+    if start is not None:
+        ax.plot(start["x3d"], start["g3d"], "C1--", label=f"reduced-model design, 3D ({start['level']}): "
+                                                         f"{100 * start['err']:.2g} %")
+    ax.plot(final["x3d"], final["g3d"], "C0-", label=f"final design, 3D ({final['level']}): {100 * final['err']:.2g} %")
+    ax.set_ylabel("midplane gap / H")
+    ax.set_title(f"{Path(plan.scene_file).stem}: designed layer (max |gap - target| / max target)", fontsize=10)
+    ax.legend(fontsize=8)
+    ay.plot(plan.x, final["layer"].thick * plan.L_mm, "C0-", label="final layer")
+    if start is not None:
+        ay.plot(plan.x, start["layer"].thick * plan.L_mm, "C1--", label="reduced-model layer")
+    ay.set_xlabel("x = x* / (kappa L)")
+    ay.set_ylabel("Delta (mm)")
+    ay.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as p:
+        fig.savefig(p, dpi=110, format="png")
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------ command line
+def build_parser() -> argparse.ArgumentParser:
+    from geo.scene import FLUID_MODELS, LEVELS
+    ap = argparse.ArgumentParser(prog="python -m ehd3d design", description=__doc__.split("\n\n")[0])
+    ap.add_argument("scene", help="scene TOML file (its case and target; no [layer])")
+    ap.add_argument("--out", required=True, help="output directory (new, empty, or an earlier output of ehd3d)")
+    ap.add_argument("--target", metavar="FORMULA", help="target gap(x), x in [-1/kappa, 1/kappa] (default: the case's)")
+    ap.add_argument("--level", choices=LEVELS[:-1], help="the loop's mesh level (default: the scene's); the design "
+                                                        "is confirmed on the next finer one")
+    ap.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
+                    help="max |gap - target| / max target to meet, in [1e-5, 0.5] (default %(default)s)")
+    ap.add_argument("--max-iterations", type=int, default=DEFAULT_MAX_ITERATIONS,
+                    help="3D solves at most, both levels together, in [1, 50] (default %(default)s)")
+    ap.add_argument("--fluid-model", choices=FLUID_MODELS, help="override the scene's [fluid] model")
+    ap.add_argument("--width-mm", type=float, help="2D scenes: the layer's full width in the CAD files (default 2L)")
+    ap.add_argument("--memory-limit", type=float, metavar="GB", help="as for ehd3d run")
+    return ap
+
+
+def main(argv=None) -> int:
+    from geo.parallel import main as guarded
+    args = build_parser().parse_args(argv)
+
+    def go():
+        rec = design(args.scene, args.out, target=args.target, level=args.level, tolerance=args.tolerance,
+                     max_iterations=args.max_iterations, fluid_model=args.fluid_model, width_mm=args.width_mm,
+                     memory_limit_gb=args.memory_limit)
+        return 0 if rec["converged"] else 1
+    return guarded(go, prog="ehd3d design")

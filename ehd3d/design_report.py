@@ -1,0 +1,100 @@
+"""``python -m ehd3d design-report``: ``ehd3d design`` for the appendix scenes, and the table.
+
+    python3 -m ehd3d design-report --ranks 2 --out validation/design
+
+Each scene is designed by its own ``mpirun -n RANKS python3 -m ehd3d design SCENE --level LEVEL
+--out OUT/SCENE`` (a fresh MPI job each, as a user would run it); then OUT/report.md gets one row
+per scene: the reduced model's layer in 3D (iteration 0, on the loop's level), the designed
+layer's error on the confirmation level, iterations, time, and why a design failed.
+``--reuse`` keeps the designs already in OUT (their design.json) and only writes the table.
+Exit status: 0 when every design converged, 1 otherwise (the table is written either way).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_SCENES = ("fig3b-table1-2d", "fig3b-table2-2d", "fig6a-table1-2d", "fig6a-table2-2d",
+                  "fig3b-table1-wL", "fig3b-table2-wL", "fig6a-table1-wL", "fig6a-table2-wL",
+                  "fig3b-table1-wL10", "fig3b-table2-wL10", "fig6a-table1-wL10", "fig6a-table2-wL10")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m ehd3d design-report", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="results/design", help="output directory (default %(default)s)")
+    ap.add_argument("--scenes", nargs="+", default=list(DEFAULT_SCENES), metavar="NAME",
+                    help="scene names under scenes/ (default: the twelve appendix scenes)")
+    ap.add_argument("--ranks", type=int, default=2, help="MPI ranks per design, in [1, 256] (default 2)")
+    ap.add_argument("--level", default="medium", choices=("coarse", "medium", "fine"),
+                    help="the loop's level (default medium; confirmed on the next finer one)")
+    ap.add_argument("--tolerance", default=None, type=float,
+                    help="design tolerance (default: 0.005 for 2D and W = L, 0.01 for W = L/10, the goals)")
+    ap.add_argument("--reuse", action="store_true", help="keep the designs already in OUT; only write the table")
+    return ap
+
+
+def _tolerance(name: str, given):
+    if given is not None:
+        return given
+    return 0.01 if name.endswith("-wL10") else 0.005
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if not 1 <= args.ranks <= 256:
+        print(f"error: --ranks must lie in [1, 256]; got {args.ranks}", file=sys.stderr)
+        return 2
+    scenes = []
+    for name in args.scenes:
+        p = ROOT / "scenes" / f"{name}.toml"
+        if not p.is_file():
+            print(f"error: --scenes: no scene {name!r} (no {p})", file=sys.stderr)
+            return 2
+        scenes.append((name, p))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, path in scenes:
+        target = out / name
+        if args.reuse and (target / "design.json").is_file():
+            continue
+        cmd = ["mpirun", "-n", str(args.ranks), sys.executable, "-m", "ehd3d", "design", str(path), "--level",
+               args.level, "--tolerance", str(_tolerance(name, args.tolerance)), "--out", str(target)]
+        print("design-report:", " ".join(cmd), flush=True)
+        t0 = time.perf_counter()
+        rc = subprocess.call(cmd)
+        print(f"design-report: {name}: exit {rc} after {time.perf_counter() - t0:.0f} s", flush=True)
+    rows, ok = [], True
+    for name, _ in scenes:
+        f = out / name / "design.json"
+        if not f.is_file():
+            rows.append(f"| {name} | – | – | – | – | – | no design.json (the run was refused: see its output) |")
+            ok = False
+            continue
+        d = json.loads(f.read_text())
+        ok &= bool(d["converged"])
+        red = d["reduced_model"]["error_3d"].get(d["loop_level"])
+        fin = d.get("final_error")
+        best = d["errors_by_level"].get(d["confirm_level"])
+        t = d.get("wall_time_s", float("nan"))
+        why = "" if d["converged"] else (d.get("error") or "")
+        rows.append(f"| {name} | {d['tolerance']:g} | "
+                    + (f"{100 * red:.2f} % ({d['loop_level']})" if red is not None else "–")
+                    + f" | {(f'{100 * fin:.2f} %' if fin is not None else 'missed' + (f' (best {100 * best:.2f} %)' if best is not None else ''))}"
+                    f" ({d['confirm_level']}) | {d['iterations']} | {t / 60:.1f} | {why[:300]} |")
+    text = ("# Designs against the 3D reference (`python3 -m ehd3d design`)\n\n"
+            f"Written by `python3 -m ehd3d design-report` ({args.ranks} MPI ranks, loop level {args.level}, "
+            "confirmation on the next finer level). Error = max |midplane gap - target| / max target over the "
+            "interface nodes. *Reduced model in 3D*: the reduced model's layer (the extended layer model's fit of the "
+            "target) solved by ehd3d on the loop level (iteration 0); *designed*: the design's error on the "
+            "confirmation level. Time: the whole design (every 3D solve, the reduced fits, the CAD files), minutes "
+            "on this machine.\n\n"
+            "| scene | tolerance | reduced model in 3D | designed | iterations | time (min) | why it failed |\n"
+            "|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
+    (out / "report.md").write_text(text)
+    print(f"design-report: wrote {out / 'report.md'}")
+    return 0 if ok else 1
