@@ -7,6 +7,8 @@
 #             ranks into results/fig3b-table1-wL
 # make validate  the twelve appendix scenes at three levels against the reduced model:
 #             validation/report.md (about half an hour on 2 cores)
+# make design the design loop (ehd3d design) for the twelve appendix scenes against the 3D
+#             reference: validation/design/report.md (about an hour on 2 cores)
 # make image  build docker/Dockerfile (docker, else podman) and run make test
 #             inside it in a RUN step (docker/build-image; not part of make test)
 # make clean  remove what builds and tests leave in the checkout
@@ -31,7 +33,7 @@ no_tests = { status=$$?; if [ $$status -eq 5 ]; then \
 TEST_TIMEOUT ?= 1800
 MPI_TIMEOUT ?= 600
 
-.PHONY: env test test-host test-env test-mpi demo validate image clean clean-env
+.PHONY: env test test-host test-env test-mpi demo validate design image clean clean-env
 
 env:
 	docker/provision
@@ -68,6 +70,9 @@ demo: env
 
 validate: env
 	$(RUN) python3 -m ehd3d validate --out validation --ranks 2
+
+design: env
+	$(RUN) python3 -m ehd3d design-report --ranks 2 --out validation/design
 
 image:
 	docker/build-image

@@ -221,8 +221,7 @@ class _Flat:
 
 def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf,
                        sides="free", x=None, xi_floor=1e-3, regularize=True, accept=(), tol=1e-2, max_iter=30,
-                       interp="pchip", degree=None, h_max=None, end_fraction=None, smooth=0.1, start=None,
-                       p0_bar=None):
+                       interp="pchip", degree=None, h_max=None, end_fraction=None, smooth=0.1):
     """Inverse problem B with the extended layer: the profile xi (with beta, phi0, p0_bar) whose
     extended-model midplane gap meets the target.
 
@@ -239,11 +238,7 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     thick, which the layer smooths away; a gap that needs suction) raises
     InfeasibleTargetError naming where it misses and by how much, unless ``accept`` names
     "miss": then the best layer found is returned with its miss in ``accepted`` (for a caller
-    that judges the layer itself, as ehd3d's design loop does by the 3D solve). ``start``: the
-    thickness Delta / L on ``x`` to start the corrections from instead of the Winkler design
-    (whose outlet pressure p0_bar is used either way), and ``p0_bar`` with it: hold that outlet
-    pressure and skip the Winkler design (``phi0`` and ``beta`` are then the system's, as
-    passed; a correction of a known layer by a target given as samples). Parameters as
+    that judges the layer itself, as ehd3d's design loop does by the 3D solve). Parameters as
     :func:`ehd_reduced.inverse_b` and :func:`solve_extended`; ``tol`` relative to max target.
     """
     from . import inverse as inv
@@ -265,22 +260,8 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     accept = (accept,) if isinstance(accept, str) else tuple(accept)
     accept_miss = "miss" in accept
     accept = tuple(a for a in accept if a != "miss")
-    if start is not None:
-        start = np.asarray(start, dtype=float)
-        if start.shape != xg.shape or not np.all(np.isfinite(start)) or not np.all(start > 0):
-            raise ValueError(f"start must be the thickness Delta / L (finite, > 0) on the {xg.size} points of x")
-    if p0_bar is not None:
-        if start is None:
-            raise ValueError("p0_bar (held) needs start (the layer to correct)")
-        from types import SimpleNamespace
-        g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
-        bb = coefficient("b_over_H", b_over_H, lo=lo, hi=hi, x=xg, interp=interp, allow_zero=True, upper=v.SLIP_MAX)
-        d0 = SimpleNamespace(gap_target=np.asarray(g(xg), float), phi0=v.positive("phi0", phi0),
-                             beta=v.positive("beta", beta), p0_bar=v.finite("p0_bar", p0_bar), b_over_H_at=bb,
-                             regularisation=(), accepted=())
-    else:
-        d0 = inv.inverse_b(gap, b_over_H, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=xg, xi_floor=xi_floor,
-                           regularize=regularize, accept=accept, interp=interp)
+    d0 = inv.inverse_b(gap, b_over_H, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=xg, xi_floor=xi_floor,
+                       regularize=regularize, accept=accept, interp=interp)
     target = np.asarray(d0.gap_target, float)
     scale = float(np.abs(target).max())
     if np.any(np.abs(target - 1.0) < 1e-9):
@@ -289,7 +270,7 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
                                     "the thickness correction divides by the deflection g - 1",
                                     reason="a gap of exactly 1 needs no pressure or no layer there")
     per_beta = d0.phi0 / d0.beta  # phi0 / beta is the system's (phi0 grows with the layer)
-    thick = start.copy() if start is not None else d0.beta * d0.xi_at(xg)  # Delta / L on the grid
+    thick = d0.beta * d0.xi_at(xg)  # Delta / L on the grid
     history, best = [], None
     prev = None
 
@@ -299,9 +280,7 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
                                          p0_bar=d0.p0_bar, beta=b, nu=nu, ends=ends, width=width, sides=sides, x=xg,
                                          interp=interp, degree=degree, h_max=h_max, end_fraction=end_fraction,
                                          estimate=False)
-    if start is not None:
-        thick = start.copy()
-    elif math.isfinite(width) and sides != "rollers":
+    if math.isfinite(width) and sides != "rollers":
         # start nearer: a narrow section deflects s(0; Delta / W) times the plane-strain value
         W = width  # Delta / L over W / L
         for _ in range(3):
@@ -311,8 +290,6 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     try:
         b_k, xi_k, f = forward(thick)
     except (ChannelClosedError, ConvergenceError):  # the narrow-section start overshoots: start from Winkler's
-        if start is not None:
-            raise
         thick = d0.beta * d0.xi_at(xg)
         b_k, xi_k, f = forward(thick)
     omega = 1.0

@@ -4,8 +4,11 @@ surface, in millimetres.
 The layer is the solid between its flat face y = 0 (the face that lines the channel) and the
 profiled face y = Delta(x) (the face bonded to the platform: the profile a mould is machined or
 printed to), for -L <= x <= L and the full width -W <= z <= W (not the half domain of the
-simulations). The profile is an interpolating spline through the given points (OpenCASCADE
-BSpline); the end faces x = +-L and the side faces z = +-W are planes.
+simulations). The profile is a cubic B-spline with the given points as its control points
+(OpenCASCADE; it passes through the end points): it stays in their convex hull, so it never
+overshoots the points (an interpolating spline can, next to a steep rise), and it departs from
+their polyline by O(h^2 Delta''), 6e-5 of the volume for a designed 1001-point profile. The end
+faces x = +-L and the side faces z = +-W are planes.
 
 ``export_layer`` checks its input before it writes anything and writes each file beside its
 target and renames it into place (an interrupted export leaves the previous files). ``read_back``
@@ -62,7 +65,7 @@ def _build(gmsh, x, d, w):
     occ = gmsh.model.occ
     top = [occ.addPoint(xi, di, -w / 2) for xi, di in zip(x, d)]
     b0, b1 = occ.addPoint(x[0], 0.0, -w / 2), occ.addPoint(x[-1], 0.0, -w / 2)
-    curves = [occ.addLine(b0, b1), occ.addLine(b1, top[-1]), occ.addSpline(top[::-1]), occ.addLine(top[0], b0)]
+    curves = [occ.addLine(b0, b1), occ.addLine(b1, top[-1]), occ.addBSpline(top[::-1], degree=3), occ.addLine(top[0], b0)]
     face = occ.addPlaneSurface([occ.addCurveLoop(curves)])
     out = occ.extrude([(2, face)], 0.0, 0.0, w)
     occ.synchronize()
@@ -87,23 +90,47 @@ def export_layer(x_mm, delta_mm, width_mm, step_path, stl_path, *, stl_size_mm=N
             raise ValueError(f"{p}: the file name must end in {suffix} (gmsh writes by extension)")
     with _Gmsh() as gmsh:
         vol = _build(gmsh, x, d, w)
-        volume = gmsh.model.occ.getMass(3, vol)
         bbox = gmsh.model.getBoundingBox(3, vol)
         with atomic_path(step_path) as tmp:  # a temporary name with the same extension, beside it
             gmsh.write(tmp)
-        gmsh.option.setNumber("Mesh.MeshSizeMax", size)
-        gmsh.option.setNumber("Mesh.MeshSizeMin", size / 100)
-        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 24)
-        gmsh.model.mesh.generate(2)
+        _surface_mesh(gmsh, size)
+        volume = _mesh_volume(gmsh)["volume_mm3"]
         with atomic_path(stl_path) as tmp:
             gmsh.write(tmp)
     return dict(volume_mm3=float(volume), bbox_mm=[float(b) for b in bbox], stl_size_mm=size)
 
 
-def read_back(step_path, stl_path) -> dict:
-    """Re-open the two files with gmsh: the STEP solid's volume and bounding box (OpenCASCADE),
-    and the STL surface's enclosed volume (divergence theorem over its triangles) and bounding
-    box."""
+def _surface_mesh(gmsh, size):
+    gmsh.option.setNumber("Mesh.MeshSizeMax", size)
+    gmsh.option.setNumber("Mesh.MeshSizeMin", size / 100)
+    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 24)
+    gmsh.model.mesh.generate(2)
+
+
+def _mesh_volume(gmsh) -> dict:
+    """The enclosed volume (divergence theorem over the oriented triangles) and bounding box
+    of the current model's surface mesh."""
+    node_tags, coords, _ = gmsh.model.mesh.getNodes()
+    xyz = coords.reshape(-1, 3)
+    index = {int(t): i for i, t in enumerate(node_tags)}
+    tri = []
+    for etype, _, enodes in zip(*gmsh.model.mesh.getElements(2)):
+        if etype == 2:  # 3-node triangles
+            tri.append(np.array([index[int(n)] for n in enodes]).reshape(-1, 3))
+    pts, t = _oriented(xyz, np.concatenate(tri))
+    a, b, c = pts[t[:, 0]], pts[t[:, 1]], pts[t[:, 2]]
+    return dict(volume_mm3=float(abs(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0),
+                bbox_mm=[*map(float, xyz.min(axis=0)), *map(float, xyz.max(axis=0))], triangles=int(t.shape[0]))
+
+
+def read_back(step_path, stl_path, *, step_size_mm=None) -> dict:
+    """Re-open the two files with gmsh: the STEP solid's bounding box (OpenCASCADE) and volume,
+    and the STL surface's enclosed volume and bounding box. Both volumes are the divergence
+    theorem over oriented triangles: the STEP's of a fresh surface mesh of the solid read back
+    (triangles of at most ``step_size_mm``, default a fortieth of the solid's smaller extent
+    in x and z, shrinking where it curves). OpenCASCADE's own mass (``step_occ_mass_mm3``) is
+    reported too, but it is not the check: on a designed layer with 1000 spline points it came
+    out 3-6 % too large while both meshes of the same surfaces agree with the profile to 1e-4."""
     out = {}
     with _Gmsh() as gmsh:
         tags = gmsh.model.occ.importShapes(str(step_path))
@@ -111,22 +138,16 @@ def read_back(step_path, stl_path) -> dict:
         vols = [t for dim, t in tags if dim == 3]
         if len(vols) != 1:
             raise RuntimeError(f"{step_path}: {len(vols)} solids, expected one")
-        out["step_volume_mm3"] = float(gmsh.model.occ.getMass(3, vols[0]))
-        out["step_bbox_mm"] = [float(b) for b in gmsh.model.getBoundingBox(3, vols[0])]
+        out["step_occ_mass_mm3"] = float(gmsh.model.occ.getMass(3, vols[0]))
+        box = [float(b) for b in gmsh.model.getBoundingBox(3, vols[0])]
+        out["step_bbox_mm"] = box
+        size = min(box[3] - box[0], box[5] - box[2]) / 40 if step_size_mm is None else step_size_mm
+        _surface_mesh(gmsh, size)
+        out["step_volume_mm3"] = _mesh_volume(gmsh)["volume_mm3"]
     with _Gmsh() as gmsh:
         gmsh.merge(str(stl_path))
-        node_tags, coords, _ = gmsh.model.mesh.getNodes()
-        xyz = coords.reshape(-1, 3)
-        index = {int(t): i for i, t in enumerate(node_tags)}
-        tri = []
-        for etype, _, enodes in zip(*gmsh.model.mesh.getElements(2)):
-            if etype == 2:  # 3-node triangles
-                tri.append(np.array([index[int(n)] for n in enodes]).reshape(-1, 3))
-        pts, t = _oriented(xyz, np.concatenate(tri))
-        a, b, c = pts[t[:, 0]], pts[t[:, 1]], pts[t[:, 2]]
-        out["stl_volume_mm3"] = float(abs(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0)
-        out["stl_bbox_mm"] = [*map(float, xyz.min(axis=0)), *map(float, xyz.max(axis=0))]
-        out["stl_triangles"] = int(t.shape[0])
+        m = _mesh_volume(gmsh)
+        out["stl_volume_mm3"], out["stl_bbox_mm"], out["stl_triangles"] = m["volume_mm3"], m["bbox_mm"], m["triangles"]
     return out
 
 

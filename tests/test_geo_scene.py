@@ -232,3 +232,73 @@ def test_bad_samples_are_errors_naming_the_value(x, delta, needle):
 def test_zero_or_non_integer_cell_counts_are_errors(n):
     with pytest.raises(ValueError, match="nz"):
         layout.z_nodes(1.0, n, 2.0, True)
+
+
+# ------------------------------------------------------------------ [layer]: a given profile
+def _write_profile(path, x_mm, d_mm):
+    path.write_text("x_mm,delta_mm\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(x_mm, d_mm)))
+
+
+def test_a_layer_profile_reproduces_the_design_it_was_written_from(tmp_path):
+    """The fig3b design written as a [layer] profile (its 1001 points, its outlet pressure) is the
+    same layer: thickness between the points to 1e-5 of max Delta (PCHIP of a smooth profile),
+    p0 exactly, beta to 1e-6 and the Winkler forward gap to 1e-8; the TOML that dumps() writes reads back."""
+    base = geo.load(SCENES / "fig3b-table1-2d.toml")
+    d = base.design()
+    L_mm = 1e3 * base.L
+    x_mm = d.x * d.kappa * L_mm
+    x_mm[0], x_mm[-1] = -L_mm, L_mm
+    _write_profile(tmp_path / "layer.csv", x_mm, d.beta * L_mm * d.xi)
+    import tomllib
+    tables = tomllib.loads((SCENES / "fig3b-table1-2d.toml").read_text())
+    tables["layer"] = {"profile": "layer.csv", "p0_Pa": base.p0}
+    (tmp_path / "scene.toml").write_text(gscene.dumps(tables, "a header\nof two lines"))
+    s = geo.load(tmp_path / "scene.toml")
+    assert s.layer is not None and s.layer.path == str(tmp_path / "layer.csv") and len(s.layer.x_mm) == 1001
+    assert s.p0 == pytest.approx(base.p0, rel=1e-14)
+    # beta: the largest sample (the design's max sits between grid points, found on a finer grid)
+    assert s.beta == pytest.approx(base.beta * d.xi.max(), rel=1e-14) and s.beta == pytest.approx(base.beta, rel=1e-6)
+    xs = np.linspace(-base.L, base.L, 4001)
+    assert np.abs(s.delta(xs) - base.delta(xs)).max() < 1e-5 * base.Delta_max
+    assert np.abs(s.design().gap - d.gap).max() < 1e-8
+    assert s.target()(0.0) == pytest.approx(2.0)  # the case's target, for the comparison
+    assert s.to_dict()["layer"]["points"] == 1001
+    assert gscene.from_dict(tomllib.loads(gscene.dumps(tables)), str(tmp_path / "again.toml")).layer.p0_Pa == base.p0
+
+
+def _scene_with(tmp_path, rows, p0="10.0"):
+    (tmp_path / "layer.csv").write_text(rows)
+    text = MINIMAL_2D + f'[layer]\nprofile = "layer.csv"\np0_Pa = {p0}\n'
+    (tmp_path / "s.toml").write_text(text)
+    return tmp_path / "s.toml"
+
+
+@pytest.mark.parametrize("rows,needle", [
+    ("x,d\n-50,1\n0,1\n25,1\n50,1\n", "header x_mm,delta_mm"),
+    ("x_mm,delta_mm\n-50,1\n0,1\n0,1\n50,1\n", "line 4: x must increase strictly"),
+    ("x_mm,delta_mm\n-50,1\n0,-1\n25,1\n50,1\n", "line 3: x must be finite and Delta finite and > 0"),
+    ("x_mm,delta_mm\n-50,1\n0,one\n25,1\n50,1\n", "line 3: expected two numbers"),
+    ("x_mm,delta_mm\n-50,1\n0,1\n25,1\n49,1\n", "x must run from -L to L = 50 mm"),
+    ("x_mm,delta_mm\n-50,1\n50,1\n", "at least 4 points"),
+])
+def test_a_bad_profile_names_the_file_and_the_line(tmp_path, rows, needle):
+    with pytest.raises(ValueError, match="s.toml: \\[layer\\] profile: .*layer.csv") as e:
+        geo.load(_scene_with(tmp_path, rows))
+    assert needle in str(e.value)
+
+
+def test_layer_needs_its_profile_and_outlet_pressure(tmp_path):
+    (tmp_path / "s.toml").write_text(MINIMAL_2D + '[layer]\nprofile = "layer.csv"\n')
+    with pytest.raises(ValueError, match=r"\[layer\] p0_Pa: is required"):
+        geo.load(tmp_path / "s.toml")
+    with pytest.raises(ValueError, match="profile: /nonexistent/layer.csv: cannot read"):
+        gscene.loads(MINIMAL_2D + '[layer]\nprofile = "/nonexistent/layer.csv"\np0_Pa = 1.0\n')
+
+
+def test_dumps_refuses_what_toml_cannot_hold():
+    with pytest.raises(ValueError, match="finite"):
+        gscene.dumps({"a": {"v": float("nan")}})
+    with pytest.raises(ValueError, match="control characters"):
+        gscene.dumps({"a": {"v": "two\nlines"}})
+    assert gscene.dumps({"a": {"s": 'q"\\', "b": True, "n": 3, "t": {"f": 1e-08}}}) == \
+        '[a]\ns = "q\\"\\\\"\nb = true\nn = 3\n\n[a.t]\nf = 1e-08\n'

@@ -314,3 +314,22 @@ def test_a_film_beyond_its_range_says_so():
         solve_extended(c.xi_at, 0.0, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar, beta=c.beta,
                        nu=0.49, ends="free", width=0.1, sides="free", estimate=False)
     assert err.value.x < -4.9
+
+
+def test_extended_inverse_reports_a_miss_only_when_asked_to_accept_it():
+    import ehd_reduced as er
+    from ehd_reduced.errors import InfeasibleTargetError
+    from ehd_reduced.extended import inverse_b_extended, solve_extended
+    d = er.TABLE2.dimensionless()
+    target = er.cases.TARGETS["fig3b"]
+    kw = dict(gamma=d.gamma, kappa=d.kappa, phi0=d.phi0, beta=d.beta, nu=0.49, tol=1e-9, max_iter=2)
+    with pytest.raises(InfeasibleTargetError, match="gap missed by the extended-layer design"):
+        inverse_b_extended(target, 0.0, **kw)
+    des = inverse_b_extended(target, 0.0, accept=("miss",), **kw)
+    assert any(a.startswith("extended-layer correction: max |gap - target|") for a in des.accepted)
+    from ehd_reduced.extended import default_mesh
+    q, h, e = default_mesh("free")  # the inverse's own layer mesh
+    again = solve_extended(des.xi, 0.0, gamma=d.gamma, kappa=d.kappa, phi0=des.phi0, p0_bar=des.p0_bar,
+                           beta=des.beta, nu=0.49, x=des.x, estimate=False, degree=q, h_max=h, end_fraction=e)
+    np.testing.assert_allclose(again.gap, des.gap, atol=1e-12)
+    assert des.target_error == pytest.approx(np.abs(again.gap - des.gap_target).max(), rel=1e-9)

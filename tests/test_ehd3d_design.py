@@ -1,0 +1,128 @@
+"""ehd3d design: the loop against the 2D reference on a coarse scene meets its tolerance on
+the confirmation level, judged here from the run's own gap against the closed-form target;
+its scene.toml reproduces that gap through `ehd3d run`; the CAD files hold the designed
+layer; an unreachable target is refused before anything is written; the iteration limit ends
+the loop with a clear error and a record."""
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.dolfinx
+pytest.importorskip("dolfinx")
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE_2D = ROOT / "scenes" / "fig3b-table1-2d.toml"
+
+
+def fig3b_target(x):
+    """The fig3b target gap, written out here: 2 - 0.95 tanh(s / 0.2) with s = kappa x, kappa = 0.2."""
+    return 2.0 - 0.95 * np.tanh(0.2 * np.asarray(x) / 0.2)
+
+
+def _gap_csv(path):
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return np.array([float(r["x"]) for r in rows]), np.array([float(r["gap_3d"]) for r in rows])
+
+
+@pytest.fixture(scope="module")
+def designed(tmp_path_factory):
+    from ehd3d.design import design
+    out = tmp_path_factory.mktemp("design") / "fig3b-2d"
+    rec = design(SCENE_2D, out, level="coarse", tolerance=0.005, width_mm=10.0)
+    return out, rec
+
+
+def test_the_design_meets_its_tolerance_on_the_confirmation_level(designed):
+    out, rec = designed
+    assert rec["converged"] and rec["error"] is None
+    assert (rec["loop_level"], rec["confirm_level"]) == ("coarse", "medium")
+    assert 2 <= rec["iterations"] <= 5
+    last = rec["history"][-1]
+    assert last["level"] == "medium"
+    # judged here, independently of the loop's own bookkeeping: the last (medium) solve's gap
+    # against the closed-form target
+    x, g = _gap_csv(out / last["run"] / "gap_midplane.csv")
+    err = np.abs(g - fig3b_target(x)).max() / fig3b_target(x).max()
+    assert err <= 0.005
+    assert rec["final_error"] == pytest.approx(err, rel=1e-6)
+    saved = json.loads((out / "design.json").read_text())
+    for key in ("converged", "iterations", "final_error", "history", "errors_by_level", "reduced_model", "system",
+                "p0_Pa", "cad"):
+        assert key in saved
+    assert saved["system"]["E_Pa"] == 9.5e3 and saved["system"]["nu"] == 0.46
+    assert saved["reduced_model"]["model"] == "extended"
+    names = {p.name for p in out.iterdir()}
+    assert {"design.json", "layer.csv", "scene.toml", "gap.png", "layer.step", "layer.stl", "iterations"} <= names
+
+
+def test_its_scene_file_reproduces_the_confirmed_gap(designed, tmp_path):
+    out, rec = designed
+    r = subprocess.run([sys.executable, "-m", "ehd3d", "run", str(out / "scene.toml"), "--out", str(tmp_path / "r"),
+                        "--no-fields", "--no-png"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    info = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert info["level"] == "medium" and info["p0_Pa"] == pytest.approx(rec["p0_Pa"], rel=1e-12)
+    x, g = _gap_csv(tmp_path / "r" / "gap_midplane.csv")
+    x0, g0 = _gap_csv(out / rec["history"][-1]["run"] / "gap_midplane.csv")
+    np.testing.assert_allclose(x, x0, atol=1e-12)
+    np.testing.assert_allclose(g, g0, atol=1e-9)
+    assert info["gap_difference_target"]["relative"] == pytest.approx(rec["final_error"], rel=1e-6)
+
+
+def test_the_cad_files_hold_the_designed_layer(designed):
+    from geo import cad
+    out, rec = designed
+    prof = np.loadtxt(out / "layer.csv", delimiter=",", skiprows=1)
+    assert (out / "layer.csv").read_text().splitlines()[0] == "x_mm,delta_mm"
+    x, d = prof[:, 0], prof[:, 1]
+    assert x[0] == pytest.approx(-50.0) and x[-1] == pytest.approx(50.0)
+    assert d.max() == pytest.approx(rec["max_thickness_mm"], rel=1e-9)
+    back = cad.read_back(out / "layer.step", out / "layer.stl")
+    expected = 10.0 * np.trapezoid(d, x)  # --width-mm 10 for the 2D design
+    assert back["step_volume_mm3"] == pytest.approx(expected, rel=1e-3)
+    assert back["stl_volume_mm3"] == pytest.approx(expected, rel=1e-3)
+    for box in (back["step_bbox_mm"], back["stl_bbox_mm"]):
+        np.testing.assert_allclose(box, [-50.0, 0.0, -5.0, 50.0, d.max(), 5.0], atol=1e-5)
+
+
+def _design_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "ehd3d", "design", *map(str, args)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_an_unreachable_target_is_refused_before_anything_is_written(tmp_path):
+    """A gap below 1 everywhere needs suction: refused with where and why, exit 2, nothing made."""
+    r = _design_cli(SCENE_2D, "--target", "0.5", "--level", "coarse", "--out", tmp_path / "d")
+    assert r.returncode == 2, r.stderr
+    assert "[case] target" in r.stderr and "suction" in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args,match", [
+    (("--tolerance", "0"), "--tolerance must lie in"),
+    (("--max-iterations", "0"), "--max-iterations must be an integer in"),
+    (("--level", "finest"), "invalid choice"),
+])
+def test_bad_options_are_refused_before_anything_is_written(tmp_path, args, match):
+    r = _design_cli(SCENE_2D, *args, "--out", tmp_path / "d")
+    assert r.returncode == 2 and match in r.stderr, r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_iteration_limit_ends_the_loop_with_a_record(tmp_path):
+    """A tolerance the coarse 2D reference cannot meet in one iteration: exit 1, the message
+    names the limit, and design.json (the record of why) holds the history; no layer files."""
+    r = _design_cli(SCENE_2D, "--level", "coarse", "--tolerance", "1e-5", "--max-iterations", "1",
+                    "--out", tmp_path / "d")
+    assert r.returncode == 1, r.stderr
+    assert "within 1 iterations" in r.stdout
+    rec = json.loads((tmp_path / "d" / "design.json").read_text())
+    assert rec["converged"] is False and rec["final_error"] is None and len(rec["history"]) == 1
+    assert rec["history"][0]["error"] > 1e-5
+    assert not (tmp_path / "d" / "layer.step").exists() and not (tmp_path / "d" / "scene.toml").exists()
