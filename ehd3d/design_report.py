@@ -78,14 +78,17 @@ def main(argv=None) -> int:
         d = json.loads(f.read_text())
         ok &= bool(d["converged"])
         red = d["reduced_model"]["error_3d"].get(d["loop_level"])
-        fin = d.get("final_error")
-        best = d["errors_by_level"].get(d["confirm_level"])
         t = d.get("wall_time_s", float("nan"))
-        why = "" if d["converged"] else (d.get("error") or "")
+        if d["converged"]:
+            designed = f"{100 * d['final_error']:.2f} % ({d['confirm_level']})"
+        else:
+            done = [(h["error"], h["level"]) for h in d["history"] if h.get("error") is not None]
+            last = [e for e in done if e[1] == done[-1][1]] if done else []
+            designed = "missed" + (f": best {100 * min(last)[0]:.2f} % ({last[0][1]})" if last else "")
+        why = "" if d["converged"] else (d.get("error") or "").split("; errors:")[0]
         rows.append(f"| {name} | {d['tolerance']:g} | "
                     + (f"{100 * red:.2f} % ({d['loop_level']})" if red is not None else "–")
-                    + f" | {(f'{100 * fin:.2f} %' if fin is not None else 'missed' + (f' (best {100 * best:.2f} %)' if best is not None else ''))}"
-                    f" ({d['confirm_level']}) | {d['iterations']} | {t / 60:.1f} | {why[:300]} |")
+                    + f" | {designed} | {d['iterations']} | {t / 60:.1f} | {why} |")
     text = ("# Designs against the 3D reference (`python3 -m ehd3d design`)\n\n"
             f"Written by `python3 -m ehd3d design-report` ({args.ranks} MPI ranks, loop level {args.level}, "
             "confirmation on the next finer level). Error = max |midplane gap - target| / max target over the "
