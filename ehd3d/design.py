@@ -370,7 +370,8 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
             if best is not states[-1]:
                 omega = max(0.25, 0.5 * omega)
             base = best
-            shifted = base["layer"].reduced_gap + omega * (T - base["g"])
+            others = [s for s in same if s is not base][-MAPPING_HISTORY:]
+            shifted = base["layer"].reduced_gap + _mapped(omega * (T - base["g"]), base, others)
             try:
                 layer = on_root(comm, _correct, plan, shifted, base["layer"], catch=(Exception,))
             except RunError as exc:  # on every rank: the reduced inverse refused the corrected target
@@ -387,6 +388,7 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
                       reduced_model=dict(model=plan.model, note=plan.model_note, design_time_s=t_reduced,
                                          error_3d={lv: s["err"] for lv, s in first.items()}),
                       history=history, scene_file=plan.scene_file, case=plan.scene.case.name,
+                      git_commit=_git_commit(), ranks=comm.size,
                       target=plan.target_text or getattr(plan.target, "text", None) or f"the {plan.scene.case.name} "
                       "case's target", fluid_model=plan.fluid_model, system=_system_record(plan.scene))
         if converged:
@@ -410,9 +412,38 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
         return record
 
 
+#: the earlier solves of a level that the manifold mapping uses
+MAPPING_HISTORY = 4
+
+
+def _mapped(defect: np.ndarray, base: dict, others: list) -> np.ndarray:
+    """The change of the reduced model's gap that should give the 3D change ``defect``: the
+    inverse of the manifold mapping S between the two models' output changes (Echeverria and
+    Hemker 2005), S^-1 d = dR dF^+ d + (I - U U^T) d, where the columns of dF and dR are the 3D
+    and reduced gaps of the earlier solves of this level minus the base's, and U spans dF
+    (singular values below 1e-3 of the largest dropped). Without earlier solves it is the
+    identity: the plain output space mapping (T' = R + T - g)."""
+    if not others:
+        return defect
+    dF = np.stack([o["g"] - base["g"] for o in others], axis=1)
+    dR = np.stack([o["layer"].reduced_gap - base["layer"].reduced_gap for o in others], axis=1)
+    U, sv, Vt = np.linalg.svd(dF, full_matrices=False)
+    keep = sv > 1e-3 * sv[0]
+    if not np.any(keep):
+        return defect
+    U, sv, Vt = U[:, keep], sv[keep], Vt[keep]
+    a = U.T @ defect
+    return dR @ (Vt.T @ (a / sv)) + defect - U @ a
+
+
 def _correct(plan: Plan, shifted: np.ndarray, base: Layer) -> Layer:
     """The next layer: the reduced model's fit of the shifted target, from the base layer."""
     return _fit(plan, shifted, Layer(thick=base.thick, p0_bar=base.p0_bar, reduced_gap=base.reduced_gap))
+
+
+def _git_commit():
+    from ehd_reduced._io import git_commit
+    return git_commit()
 
 
 def _system_record(scene) -> dict:
