@@ -126,3 +126,46 @@ def test_the_iteration_limit_ends_the_loop_with_a_record(tmp_path):
     assert rec["converged"] is False and rec["final_error"] is None and len(rec["history"]) == 1
     assert rec["history"][0]["error"] > 1e-5
     assert not (tmp_path / "d" / "layer.step").exists() and not (tmp_path / "d" / "scene.toml").exists()
+
+
+def test_a_correction_step_cuts_the_3d_error():
+    """fig3b Table II in 2D: the reduced model's layer misses by 1.5 % on the coarse level (the
+    roller end at the outlet); one space-mapping correction at least halves that, and the design
+    meets 1 % on the medium level, judged here from its gap against the closed-form target."""
+    import tempfile
+
+    from ehd3d.design import design
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "d"
+        rec = design(ROOT / "scenes" / "fig3b-table2-2d.toml", out, level="coarse", tolerance=0.01)
+        h = rec["history"]
+        assert h[0]["level"] == "coarse" and h[0]["error"] > 0.01
+        assert h[1]["level"] == "coarse" and h[1]["error"] < 0.5 * h[0]["error"]
+        assert rec["converged"] and h[-1]["level"] == "medium"
+        x, g = _gap_csv(out / h[-1]["run"] / "gap_midplane.csv")
+        assert np.abs(g - fig3b_target(x)).max() / fig3b_target(x).max() <= 0.01
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_manifold_mapping_inverts_the_observed_changes(seed):
+    """S^-1 takes each observed 3D change (an earlier solve's gap minus the base's) to the
+    reduced model's change for the same layers, and leaves what is orthogonal to them alone;
+    with no earlier solve it is the identity."""
+    from types import SimpleNamespace
+
+    from ehd3d.design import _mapped
+    rng = np.random.default_rng(seed)
+    n, m = 200, 3
+
+    def state(g, r):
+        return {"g": g, "layer": SimpleNamespace(reduced_gap=r)}
+    base = state(rng.normal(size=n), rng.normal(size=n))
+    others = [state(rng.normal(size=n), rng.normal(size=n)) for _ in range(m)]
+    for o in others:
+        np.testing.assert_allclose(_mapped(o["g"] - base["g"], base, others),
+                                   o["layer"].reduced_gap - base["layer"].reduced_gap, atol=1e-10)
+    dF = np.stack([o["g"] - base["g"] for o in others], axis=1)
+    d = rng.normal(size=n)
+    d -= dF @ np.linalg.lstsq(dF, d, rcond=None)[0]  # orthogonal to the observed changes
+    np.testing.assert_allclose(_mapped(d, base, others), d, atol=1e-10)
+    np.testing.assert_array_equal(_mapped(d, base, []), d)
