@@ -559,7 +559,7 @@ class LubricationProblem(FSIProblem):
         else:
             line = np.ones(h.size, dtype=bool)
         o = np.argsort(x[line, 0])
-        xl, hl, pl = x[line, 0][o], h[line][o], p[line][o]
+        hl, pl = h[line][o], p[line][o]
         q = ph.flux / (film.span if film.span else 1.0)  # flux per unit width, mm^2/s
         rho = density(ph.rho)
         Re = rho * q / ph.mu

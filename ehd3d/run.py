@@ -372,7 +372,6 @@ def _solve(config: RunConfig, out: Path, comm, log, times, t_start):
 
     import geo
     from .problem import CouplingError, FSIProblem
-    rank = comm.rank
     t0 = time.perf_counter()
     geom = geo.build(scene, level=level, comm=comm)
     times["mesh_s"] = time.perf_counter() - t0
@@ -486,7 +485,7 @@ def _layer_strain(pb, comm):
         mi, where_i = top(inner)
         return dict(max=m, at_mm=where, interior_max=mi, interior_at_mm=where_i,
                     beyond_linear=bool(mi > STRAIN_LIMIT),
-                    note=f"largest |principal strain| of the layer (max: anywhere, with the corners where the "
+                    note="largest |principal strain| of the layer (max: anywhere, with the corners where the "
                     "ends and sides meet the clamped platform, singular and mesh-dependent; interior_max: "
                     "|x| < 0.98 L and |z| < 0.98 W); above {STRAIN_LIMIT:g} (interior) linear elasticity "
                     "(small strain) is not the physics: the answer is then the linear model's, not the layer's")
@@ -560,14 +559,12 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, ext=None):
     if scene.output.fields:
         _write_fields(pb, out, comm)
     if scene.output.png and comm.rank == 0:
-        _gap_png(out / "gap.png", xm, gm, gr, scene, info, ge)
+        _gap_png(out / "gap.png", xm, gm, gr, scene, info, ge, None if target is None else gt)
     if scene.output.png:
         _layer_png(pb, out / "layer.png", comm)
 
 
 def _write_fields(pb, out: Path, comm):
-    from dolfinx import fem
-    from dolfinx.io import VTXWriter
     fields = out / "fields"
     if comm.rank == 0:
         fields.mkdir()
@@ -626,7 +623,7 @@ def _nodal(msh, f):
     return vals
 
 
-def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None):
+def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None, gt=None):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     fig = Figure(figsize=(7.0, 4.6))
@@ -637,6 +634,8 @@ def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None):
     ax.plot(xm, gr, "k--", label="reduced model (Winkler layer, the paper's)")
     if ge is not None:
         ax.plot(xm, ge, "C2-", lw=1.2, label="reduced model, extended layer")
+    if gt is not None:
+        ax.plot(xm, gt, "-", color="0.5", lw=3, alpha=0.4, label="target (the layer's design)")
     ax.axhline(1.0, color="0.7", lw=0.8)
     ax.set_ylabel("gap  $1 - \\phi_0 h/\\gamma$")
     ax.legend()
@@ -645,6 +644,9 @@ def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None):
     ax2.plot(xm, gm - gr, "k.-", ms=3, label="reference - Winkler")
     if ge is not None:
         ax2.plot(xm, gm - ge, "C2.-", ms=3, label="reference - extended")
+    if gt is not None:
+        ax2.plot(xm, gm - gt, ".-", color="0.5", ms=3, label="reference - target")
+    if ge is not None or gt is not None:
         ax2.legend(fontsize=7)
     ax2.set_ylabel("difference")
     ax2.set_xlabel("x = x*/(kappa L)")
@@ -655,7 +657,6 @@ def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None):
 
 def _layer_png(pb, path: Path, comm):
     """pyvista picture of the deformed layer coloured by the vertical displacement (rank 0 gathers)."""
-    import pyvista
     from dolfinx import plot
     from dolfinx import fem
     S1 = pb.S1

@@ -114,7 +114,6 @@ def build(scene, level: str | None = None, comm=None, msh_path=None) -> Geometry
     t0 = time.perf_counter()
     s = 1.0 / LENGTH_SCALE
     L, H = scene.L * s, scene.H * s
-    W = None if scene.W is None else scene.W * s
 
     def exact(x_mm):  # Delta(x) in mm of x in mm, from the design
         return scene.delta(np.asarray(x_mm) * LENGTH_SCALE) * s

@@ -23,7 +23,6 @@ dolfinx = pytest.importorskip("dolfinx")  # the marker keeps this file out of th
 import ufl  # noqa: E402
 from dolfinx import fem  # noqa: E402
 from dolfinx.fem.petsc import assemble_vector  # noqa: E402
-from mpi4py import MPI  # noqa: E402
 from petsc4py import PETSc  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
