@@ -3,7 +3,7 @@
     python3 -m ehd3d design-report --ranks 2 --out validation/design
 
 Each scene is designed by its own ``mpirun -n RANKS python3 -m ehd3d design SCENE --level LEVEL
---out OUT/SCENE`` (a fresh MPI job each, as a user would run it); then OUT/report.md gets one row
+--out OUT/SCENE`` (LEVEL: fine for the 2D scenes, medium in 3D, unless --level is given) (a fresh MPI job each, as a user would run it); then OUT/report.md gets one row
 per scene: the reduced model's layer in 3D (iteration 0, on the loop's level), the designed
 layer's error on the confirmation level, iterations, time, and why a design failed.
 ``--reuse`` keeps the designs already in OUT (their design.json) and only writes the table.
@@ -30,8 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--scenes", nargs="+", default=list(DEFAULT_SCENES), metavar="NAME",
                     help="scene names under scenes/ (default: the twelve appendix scenes)")
     ap.add_argument("--ranks", type=int, default=2, help="MPI ranks per design, in [1, 256] (default 2)")
-    ap.add_argument("--level", default="medium", choices=("coarse", "medium", "fine"),
-                    help="the loop's level (default medium; confirmed on the next finer one)")
+    ap.add_argument("--level", default=None, choices=("coarse", "medium", "fine"),
+                    help="the loop's level, confirmed on the next finer one (default: fine for the 2D scenes, "
+                         "where a solve takes seconds and the roller end's boundary layer needs it, medium in 3D)")
     ap.add_argument("--tolerance", default=None, type=float,
                     help="design tolerance (default: 0.005 for 2D and W = L, 0.01 for W = L/10, the goals)")
     ap.add_argument("--reuse", action="store_true", help="keep the designs already in OUT; only write the table")
@@ -62,8 +63,9 @@ def main(argv=None) -> int:
         target = out / name
         if args.reuse and (target / "design.json").is_file():
             continue
+        level = args.level or ("fine" if name.endswith("-2d") else "medium")
         cmd = ["mpirun", "-n", str(args.ranks), sys.executable, "-m", "ehd3d", "design", str(path), "--level",
-               args.level, "--tolerance", str(_tolerance(name, args.tolerance)), "--out", str(target)]
+               level, "--tolerance", str(_tolerance(name, args.tolerance)), "--out", str(target)]
         print("design-report:", " ".join(cmd), flush=True)
         t0 = time.perf_counter()
         rc = subprocess.call(cmd)
@@ -90,7 +92,8 @@ def main(argv=None) -> int:
                     + (f"{100 * red:.2f} % ({d['loop_level']})" if red is not None else "–")
                     + f" | {designed} | {d['iterations']} | {t / 60:.1f} | {why} |")
     text = ("# Designs against the 3D reference (`python3 -m ehd3d design`)\n\n"
-            f"Written by `python3 -m ehd3d design-report` ({args.ranks} MPI ranks, loop level {args.level}, "
+            f"Written by `python3 -m ehd3d design-report` ({args.ranks} MPI ranks; the loop on the "
+            f"{args.level + ' level' if args.level else 'fine level in 2D and the medium level in 3D'}, the "
             "confirmation on the next finer level). Error = max |midplane gap - target| / max target over the "
             "interface nodes. *Reduced model in 3D*: the reduced model's layer (the extended layer model's fit of the "
             "target) solved by ehd3d on the loop level (iteration 0); *designed*: the design's error on the "
