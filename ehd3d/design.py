@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -339,6 +340,7 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
             log(f"ehd3d design: iteration {k}: {lvl} level, p0 = {layer.p0_bar * plan.scene.system.pressure_scale:.6g}"
                 f" Pa, max Delta = {layer.thick.max() * plan.L_mm:.6g} mm")
             info = run_scene(scene_k, where / "run", level=lvl, comm=comm, memory_limit_gb=plan.memory_limit_gb)
+            rss_mb = _release(comm)
             if not info["converged"]:
                 error = f"iteration {k}: the {lvl}-level solve failed: {info.get('error')}"
                 history.append(dict(iteration=k, level=lvl, error=None, converged=False,
@@ -355,6 +357,7 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
                                 converged=True, wall_time_s=time.perf_counter() - t_it,
                                 solve_time_s=info["wall_time_s"], p0_Pa=p0, max_thickness_mm=float(d_mm.max()),
                                 min_thickness_mm=float(d_mm.min()), omega=omega, reduced_note=layer.note,
+                                rss_after_mb=rss_mb,
                                 run=str(Path("iterations") / where.name / "run")))
             log(f"ehd3d design: iteration {k}: max |gap - target| / max target = {err:.3g} ({lvl})")
             if err <= plan.tolerance:
@@ -439,6 +442,22 @@ def _mapped(defect: np.ndarray, base: dict, others: list) -> np.ndarray:
 def _correct(plan: Plan, shifted: np.ndarray, base: Layer) -> Layer:
     """The next layer: the reduced model's fit of the shifted target, from the base layer."""
     return _fit(plan, shifted, Layer(thick=base.thick, p0_bar=base.p0_bar, reduced_gap=base.reduced_gap))
+
+
+def _release(comm) -> float:
+    """Free the finished solve's meshes, matrices and factorisations before the next one (an
+    earlier solve's PETSc objects that Python collects in parallel wait for a collective
+    cleanup: two fine 3D solves in one process otherwise hold twice the memory, and the second
+    was killed for it); returns the largest resident memory of the ranks now, in MB."""
+    import gc
+
+    from mpi4py import MPI
+    from petsc4py import PETSc
+    gc.collect()
+    PETSc.garbage_cleanup(comm)
+    with open("/proc/self/statm") as f:
+        rss = int(f.read().split()[1]) * (os.sysconf("SC_PAGE_SIZE") / 2 ** 20)
+    return comm.allreduce(rss, op=MPI.MAX)
 
 
 def _git_commit():

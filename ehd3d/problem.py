@@ -159,6 +159,20 @@ class FSIProblem:
         self.times["interface_maps_s"] = time.perf_counter() - t0
         return self
 
+    def destroy(self):
+        """Free the PETSc objects of the fluid and the layer (solvers with their factorisations,
+        matrices, vectors) now. Python's collection of them does not free them in parallel
+        (measured: 350 MB per rank kept after each medium 3D run on 2 ranks, gc and
+        PETSc.garbage_cleanup notwithstanding), and ehd3d design runs one solve after another
+        in one process."""
+        from petsc4py import PETSc
+        for part in (getattr(self, "fluid", None), getattr(self, "solid", None)):
+            if part is None:
+                continue
+            objs = [v for v in vars(part).values() if isinstance(v, PETSc.Object)]
+            for v in sorted(objs, key=lambda o: not isinstance(o, PETSc.KSP)):  # solvers first
+                v.destroy()
+
     def _interface_vertices(self, sf):
         """(a) layer interface vertices: a Q1 vector space on the solid mesh; x_if, the
         canonical order (sorted keys), and each rank's owned rows in it."""

@@ -442,6 +442,7 @@ def _solve(config: RunConfig, out: Path, comm, log, times, t_start):
         t0 = time.perf_counter()
         _write_outputs(scene, pb, result, red, out, info, comm, _extended(config, info))
         times["output_s"] = time.perf_counter() - t0
+    pb.destroy()  # collective; frees the factorisations before a next run in this process (ehd3d design)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     info["peak_rss_mb"] = dict(max_rank=comm.allreduce(rss, op=MPI.MAX), sum=comm.allreduce(rss, op=MPI.SUM))
     info["times_s"] = times
