@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import time
@@ -87,7 +88,7 @@ def main(argv=None) -> int:
             done = [(h["error"], h["level"]) for h in d["history"] if h.get("error") is not None]
             last = [e for e in done if e[1] == done[-1][1]] if done else []
             designed = "missed" + (f": best {100 * min(last)[0]:.2f} % ({last[0][1]})" if last else "")
-        why = "" if d["converged"] else (d.get("error") or "").split("; errors:")[0]
+        why = "" if d["converged"] else re.split(r";? \(?errors: ", d.get("error") or "")[0]
         rows.append(f"| {name} | {d['tolerance']:g} | "
                     + (f"{100 * red:.2f} % ({d['loop_level']})" if red is not None else "–")
                     + f" | {designed} | {d['iterations']} | {t / 60:.1f} | {why} |")

@@ -640,7 +640,9 @@ def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None, gt=None):
     ax.axhline(1.0, color="0.7", lw=0.8)
     ax.set_ylabel("gap  $1 - \\phi_0 h/\\gamma$")
     ax.legend()
-    ax.set_title(f"{Path(info['scene_file']).stem}, level {info['level']}: max |difference| "
+    sf = Path(info["scene_file"])
+    name = sf.parent.name if sf.stem == "scene" and sf.parent.name else sf.stem  # ehd3d design's DIR/scene.toml
+    ax.set_title(f"{name}, level {info['level']}: max |difference| "
                  f"{info['gap_difference']['max']:.2e}")
     ax2.plot(xm, gm - gr, "k.-", ms=3, label="reference - Winkler")
     if ge is not None:
