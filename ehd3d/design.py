@@ -76,6 +76,18 @@ class Plan:
     def L_mm(self) -> float:
         return 1e3 * self.scene.L
 
+    @property
+    def target_x(self) -> np.ndarray:
+        """The target gap on the reduced grid."""
+        return np.asarray(self.target(self.x), dtype=float) * np.ones_like(self.x)
+
+    @property
+    def layer_args(self) -> dict:
+        """The extended layer model's settings of the scene: nu, ends, width W/L (inf in 2D), sides."""
+        sc = self.scene
+        return dict(nu=sc.nu, ends=sc.boundary.layer_ends, width=math.inf if sc.dimension == 2 else sc.geometry.width,
+                    sides=sc.boundary.layer_sides or "free")
+
 
 def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_model, width_mm, ranks,
                    memory_limit_gb) -> Plan:
@@ -162,9 +174,7 @@ def _forward(plan: Plan, thick: np.ndarray, p0_bar: float):
     b = float(thick.max())
     kw = dict(gamma=d.gamma, kappa=d.kappa, phi0=d.phi0 / d.beta * b, p0_bar=p0_bar, x=plan.x)
     if plan.model == "extended":
-        return solve_extended(thick / b, sc.design().b_over_H_at, beta=b, nu=sc.nu, ends=sc.boundary.layer_ends,
-                              width=math.inf if sc.dimension == 2 else sc.geometry.width,
-                              sides=sc.boundary.layer_sides or "free", estimate=False, **kw)
+        return solve_extended(thick / b, sc.design().b_over_H_at, beta=b, estimate=False, **plan.layer_args, **kw)
     return er.solve(thick / b, sc.design().b_over_H_at, **kw)
 
 
@@ -182,17 +192,15 @@ def _start(plan: Plan) -> Layer:
     common = dict(gamma=d.gamma, kappa=d.kappa, phi0=d.phi0, beta=d.beta, x=plan.x)
     try:
         if plan.model == "extended":
-            des = inverse_b_extended(plan.target, sc.design().b_over_H_at, nu=sc.nu, ends=sc.boundary.layer_ends,
-                                     width=math.inf if sc.dimension == 2 else sc.geometry.width,
-                                     sides=sc.boundary.layer_sides or "free", max_iter=1, accept=("miss",), **common)
+            des = inverse_b_extended(plan.target, sc.design().b_over_H_at, max_iter=1, accept=("miss",),
+                                     **plan.layer_args, **common)
         else:
             des = er.inverse_b(plan.target, sc.design().b_over_H_at, **common)
     except InfeasibleTargetError as exc:
         raise ValueError(f"{plan.scene_file}: [case] target: {exc}") from None
     thick = _floored(plan, des.beta * np.asarray(des.xi, dtype=float))
     layer = Layer(thick=thick, p0_bar=float(des.p0_bar), reduced_gap=np.asarray(des.gap, dtype=float))
-    T = np.asarray(plan.target(plan.x), dtype=float) * np.ones_like(plan.x)
-    return _fit(plan, T, layer)
+    return _fit(plan, plan.target_x, layer)
 
 
 def _floored(plan: Plan, thick: np.ndarray) -> np.ndarray:
@@ -287,9 +295,8 @@ def _write_scene(plan: Plan, where: Path, layer: Layer, level: str, quiet: bool)
 
 
 def _read_gap(path: Path):
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    head = path.read_text().splitlines()[0].split(",")
-    return data[:, head.index("x")], data[:, head.index("gap_3d")]
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    return data["x"], data["gap_3d"]
 
 
 # ------------------------------------------------------------------ the loop
@@ -311,7 +318,7 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
     t0 = time.perf_counter()
     layer = on_root(comm, _start, plan, code=2, catch=(ValueError, RuntimeError))
     t_reduced = time.perf_counter() - t0
-    T = np.asarray(plan.target(plan.x), dtype=float) * np.ones_like(plan.x)
+    T = plan.target_x
     log(f"ehd3d design: {Path(plan.scene_file).name}: reduced model {plan.model} ({t_reduced:.2f} s); loop at "
         f"{plan.loop_level}, confirmation at {plan.confirm_level}, tolerance {plan.tolerance:g}")
 
@@ -319,20 +326,20 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
         tmp = Path(out.tmp)
         history, states = [], []
         lvl, omega, error, first = plan.loop_level, 1.0, None, {}
+        def errors():
+            return ", ".join(f"{h['error']:.3g} ({h['level']})" for h in history)
         while True:
             k = len(history)
             if k >= plan.max_iterations:
                 error = (f"the design did not meet the tolerance {plan.tolerance:g} on the {plan.confirm_level} "
-                         f"level within {plan.max_iterations} iterations (errors: "
-                         + ", ".join(f"{h['error']:.3g} ({h['level']})" for h in history) + ")")
+                         f"level within {plan.max_iterations} iterations (errors: {errors()})")
                 break
             same_layer = [s for s in states if s["level"] == lvl and np.array_equal(s["layer"].thick, layer.thick)
                           and s["layer"].p0_bar == layer.p0_bar]
             if same_layer:
                 error = (f"the design stalled after {k} iterations: the reduced model's fit returned a layer already "
-                         f"solved on the {lvl} level (error {same_layer[0]['err']:.3g}; errors: "
-                         + ", ".join(f"{h['error']:.3g} ({h['level']})" for h in history) + "); the target is "
-                         "out of the layer's reach where it misses (see at_x in the history)")
+                         f"solved on the {lvl} level (error {same_layer[0]['err']:.3g}; errors: {errors()}); the "
+                         "target is out of the layer's reach where it misses (see at_x in the history)")
                 break
             t_it = time.perf_counter()
             where = tmp / "iterations" / f"{k:02d}-{lvl}"
@@ -347,13 +354,12 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
                                     wall_time_s=time.perf_counter() - t_it))
                 break
             xs, gs = on_root(comm, _read_gap, where / "run" / "gap_midplane.csv")
-            Ts = np.asarray(plan.target(xs), dtype=float) * np.ones_like(xs)
-            err = float(np.abs(gs - Ts).max() / np.abs(Ts).max())
+            err = float(info["gap_difference_target"]["relative"])  # the run's max |gap - target| / max target
             g_on_x = np.interp(plan.x, xs, gs)
             states.append(dict(layer=layer, g=g_on_x, err=err, level=lvl, x3d=xs, g3d=gs))
             first.setdefault(lvl, states[-1])
             x_mm, d_mm, p0 = _profile(plan, layer)
-            history.append(dict(iteration=k, level=lvl, error=err, at_x=float(xs[np.argmax(np.abs(gs - Ts))]),
+            history.append(dict(iteration=k, level=lvl, error=err, at_x=info["gap_difference_target"]["at_x"],
                                 converged=True, wall_time_s=time.perf_counter() - t_it,
                                 solve_time_s=info["wall_time_s"], p0_Pa=p0, max_thickness_mm=float(d_mm.max()),
                                 min_thickness_mm=float(d_mm.min()), omega=omega, reduced_note=layer.note,
