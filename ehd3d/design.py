@@ -265,11 +265,6 @@ def _profile(plan: Plan, layer: Layer):
     return x_mm, layer.thick * plan.L_mm, layer.p0_bar * plan.scene.system.pressure_scale
 
 
-def _write_layer_csv(path: Path, x_mm, delta_mm):
-    from ehd_reduced._io import write_text
-    write_text(path, "x_mm,delta_mm\n" + "".join(f"{a:.12g},{b:.12g}\n" for a, b in zip(x_mm, delta_mm)))
-
-
 def _scene_text(plan: Plan, p0_Pa: float, level: str, quiet: bool) -> str:
     """The TOML of a scene holding the layer (layer.csv beside it) at ``level``."""
     from geo.scene import dumps
@@ -287,9 +282,10 @@ def _scene_text(plan: Plan, p0_Pa: float, level: str, quiet: bool) -> str:
 
 def _write_scene(plan: Plan, where: Path, layer: Layer, level: str, quiet: bool) -> Path:
     from ehd_reduced._io import write_text
+    from geo.scene import write_profile
     where.mkdir(parents=True, exist_ok=True)
     x_mm, d_mm, p0 = _profile(plan, layer)
-    _write_layer_csv(where / "layer.csv", x_mm, d_mm)
+    write_profile(where / "layer.csv", x_mm, d_mm)
     write_text(where / "scene.toml", _scene_text(plan, p0, level, quiet))
     return where / "scene.toml"
 
@@ -489,8 +485,9 @@ def _write_final(plan: Plan, tmp: Path, final: dict, start: dict | None, T: np.n
     """layer.csv, scene.toml, gap.png, layer.step, layer.stl of the final layer (rank 0)."""
     from ehd_reduced._io import write_text
     from geo import cad
+    from geo.scene import write_profile
     x_mm, d_mm, p0 = _profile(plan, final["layer"])
-    _write_layer_csv(tmp / "layer.csv", x_mm, d_mm)
+    write_profile(tmp / "layer.csv", x_mm, d_mm)
     write_text(tmp / "scene.toml", _scene_text(plan, p0, plan.confirm_level, False))
     info = cad.export_layer(x_mm, d_mm, plan.width_mm, tmp / "layer.step", tmp / "layer.stl")
     _gap_png(tmp / "gap.png", plan, final, start, T)

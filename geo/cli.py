@@ -93,6 +93,7 @@ def cmd_cad(args) -> int:
     from ehd_reduced._io import OutputDir, json_text
 
     from . import cad, load
+    from .scene import write_profile
 
     scene = load(args.scene)
     d = scene.design()
@@ -108,7 +109,7 @@ def cmd_cad(args) -> int:
     cad._check(x, delta, width)  # before anything is written
     with OutputDir(args.out, tool="geo cad") as out:
         info = cad.export_layer(x, delta, width, out.tmp / "layer.step", out.tmp / "layer.stl")
-        (out.tmp / "layer.csv").write_text("x_mm,delta_mm\n" + "".join(f"{a:.12g},{b:.12g}\n" for a, b in zip(x, delta)))
+        write_profile(out.tmp / "layer.csv", x, delta)
         record = dict(scene=str(args.scene), width_mm=width, length_mm=2 * L_mm, beta=d.beta, p0_bar=d.p0_bar,
                       max_thickness_mm=float(delta.max()), min_thickness_mm=float(delta.min()), **info,
                       note="y = 0 is the face that lines the channel, y = Delta(x) the face bonded to the platform "

@@ -86,7 +86,7 @@ from ehd_reduced.formula import Formula
 from ehd_reduced.params import Dimensionless
 
 __all__ = ["Scene", "CaseSpec", "GeometrySpec", "BoundarySpec", "MeshSpec", "Counts", "SolverSpec",
-           "OutputSpec", "FluidSpec", "LayerSpec", "load", "loads", "from_dict", "dumps", "read_profile",
+           "OutputSpec", "FluidSpec", "LayerSpec", "load", "loads", "from_dict", "dumps", "read_profile", "write_profile",
            "LEVELS", "SYSTEMS"]
 
 SYSTEMS = ("table1", "table2")
@@ -448,6 +448,13 @@ def read_profile(path, L_mm: float, source: str = "") -> tuple[tuple, tuple]:
     if abs(x[0] + L_mm) > 1e-6 * L_mm or abs(x[-1] - L_mm) > 1e-6 * L_mm:
         raise ValueError(f"{where}: x must run from -L to L = {L_mm:g} mm (the channel); got {x[0]!r} to {x[-1]!r}")
     return tuple(x), tuple(d)
+
+
+def write_profile(path, x_mm, delta_mm) -> Path:
+    """Write a layer profile CSV (header ``x_mm,delta_mm``, 12 significant digits) that
+    :func:`read_profile` reads; atomically (beside the target, then renamed)."""
+    from ehd_reduced._io import write_text
+    return write_text(path, "x_mm,delta_mm\n" + "".join(f"{a:.12g},{b:.12g}\n" for a, b in zip(x_mm, delta_mm)))
 
 
 def _toml_value(v) -> str:
