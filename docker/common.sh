@@ -82,5 +82,5 @@ ehd_backend() {
 
 # Names of the host variables that a command in the environment inherits.
 ehd_passthrough_vars() {
-    compgen -e | grep -E '^(CI|TZ|(EHD|OMPI|PRTE|OMP|OPENBLAS|PYTEST|HYPOTHESIS)_.*|PMIX_MCA_.*)$' || true
+    compgen -e | grep -E '^(CI|TZ|PETSC_OPTIONS|(EHD|OMPI|PRTE|OMP|OPENBLAS|PYTEST|HYPOTHESIS)_.*|PMIX_MCA_.*)$' || true
 }

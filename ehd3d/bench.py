@@ -121,7 +121,8 @@ def main(argv=None) -> int:
     from .validate import _positive_int
     ap.add_argument("--levels", nargs="+", default=["coarse", "medium"], choices=LEVELS)
     ap.add_argument("--ranks", type=_positive_int, nargs="+", default=[2], help="MPI ranks, in [1, 256] (several: one run each)")
-    ap.add_argument("--layer-solvers", nargs="+", choices=("direct", "iterative", "auto"), default=None,
+    from geo.scene import LAYER_SOLVERS
+    ap.add_argument("--layer-solvers", nargs="+", choices=LAYER_SOLVERS, default=None,
                     help="one run per layer solver (default: the scene's [solver] layer_solver)")
     ap.add_argument("--fluid-model", choices=("navier-stokes", "stokes", "lubrication"), default=None,
                     help="override the scene's fluid model in every run")

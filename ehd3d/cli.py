@@ -13,7 +13,7 @@ import sys
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from geo.scene import LAYER_ENDS, LAYER_SIDES, LEVELS
+    from geo.scene import LAYER_ENDS, LAYER_SIDES, LAYER_SOLVERS, LEVELS
     ap = argparse.ArgumentParser(prog="python -m ehd3d", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="solve one scene and write its outputs")
@@ -29,8 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--layer-sides", choices=LAYER_SIDES, help="override the layer's side faces (3D)")
     r.add_argument("--fluid-model", choices=("navier-stokes", "stokes", "lubrication"),
                    help="override the scene's [fluid] model")
-    r.add_argument("--layer-solver", choices=("direct", "iterative", "auto"),
-                   help="override the scene's [solver] layer_solver (direct: MUMPS LU; auto: by size)")
+    r.add_argument("--layer-solver", choices=LAYER_SOLVERS,
+                   help="override the scene's [solver] layer_solver (ldlt: MUMPS LDL^T; direct: MUMPS LU; "
+                        "iterative: MINRES/CG + BoomerAMG; auto: ldlt where it fits in memory, else iterative)")
     r.add_argument("--memory-limit", type=float, metavar="GB",
                    help="refuse a level whose memory estimate exceeds GB (default: 90 %% of this machine's "
                         "memory, or EHD_MEMORY_LIMIT_GB)")

@@ -72,7 +72,7 @@ class Physics:
     layer_sides: str = "free"
     formulation: str = "mixed"
     fluid_model: str = "navier-stokes"  # "navier-stokes" | "stokes" | "lubrication"
-    layer_solver: str = "direct"  # "direct" (MUMPS LU) | "iterative"; run.py resolves "auto"
+    layer_solver: str = "direct"  # "direct" (MUMPS LU) | "ldlt" (MUMPS LDL^T) | "iterative"; run.py resolves "auto"
     layer_rtol: float = 1e-10  # relative residual of the iterative layer solve
 
 

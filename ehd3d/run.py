@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 from ehd_reduced._io import atomic_path, git_commit, save_figure, write_json, write_text
+from geo.scene import LAYER_SOLVERS  # the one list of the layer solvers
 
 from . import units
 
@@ -95,8 +96,8 @@ class RunConfig:
     fluid_model: str
     inertia: bool
     formulation: str
-    layer_solver: str  # "direct" | "iterative": the scene's or --layer-solver, "auto" resolved
-    layer_solver_setting: str  # as asked ("auto", "direct", "iterative")
+    layer_solver: str  # "ldlt" | "direct" | "iterative": the scene's or --layer-solver, "auto" resolved
+    layer_solver_setting: str  # as asked ("auto", "ldlt", "direct", "iterative")
     layer_rtol: float
     coupling: str
     tolerance: float
@@ -214,7 +215,6 @@ class RunConfig:
 OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor", "layer_ends", "layer_sides", "fluid_model",
              "layer_solver")
 FLUID_MODELS = ("navier-stokes", "stokes", "lubrication")
-LAYER_SOLVERS = ("direct", "iterative", "auto")
 
 
 def _finite(name, value, lo, hi, lo_open=False, hi_open=False):

@@ -15,7 +15,10 @@ the validation's run.json records for MUMPS LU in both fields, and
   between the two fluid models with the iterative layer);
 * 3D lubrication film: its unknowns are the interface's, nothing to count;
 * 3D layer, direct (MUMPS LU): 2000 MB x (n_solid / 1e5)^(4/3) (fine: 8.0 GB;
-  measured 7.9 with the film). Both LU terms with the base give 0.47, 1.19 and
+  measured 7.9 with the film); ldlt (MUMPS LDL^T, one factor of the symmetric
+  matrix): LDLT3D_SOLID_MB x (n_solid / 1e5)^(4/3) (measured on the fine level
+  of 223 128 layer unknowns with the film: 3.36 GB in all against 5.60 GB with
+  LU). Both LU terms with the base give 0.47, 1.19 and
   11.3 GB for the coarse, medium and fine levels (validation: 0.46, 1.21, 11.2);
 * 3D layer, iterative (MINRES/CG with BoomerAMG): linear in the unknowns,
   ITER3D_KB_PER_DOF kB per unknown (the Q2 matrix, BoomerAMG's copy and
@@ -44,10 +47,13 @@ from __future__ import annotations
 import math
 import os
 
+from .scene import LAYER_SOLVERS  # ("auto", "ldlt", "direct", "iterative")
+
 BASE_MB_PER_RANK = 200.0
 LU3D_MB = 1522.0  # both fields' LU on their total unknowns (the model before the solvers were told apart)
 LU3D_FLUID_MB = 1650.0
 LU3D_SOLID_MB = 2000.0
+LDLT3D_SOLID_MB = 1000.0
 ITER3D_KB_PER_DOF = 10.5
 LU2D_KB_PER_DOF = 2.0
 MESH_KB_PER_CELL = 2.0
@@ -73,49 +79,47 @@ def dofs(scene, level=None) -> dict:
     return dict(fluid=fl, solid=so, cells_fluid=cf, cells_solid=cs)
 
 
-LAYER_SOLVERS = ("direct", "iterative", "auto")
-
-
-def auto_layer_solver(direct_estimate_mb: float, limit: float, dimension: int = 3) -> str:
-    """The layer solver that ``"auto"`` stands for: the direct one (MUMPS LU: on the fine
-    level of fig3b W = L 3-6 times faster than the iterative one, and faster on every
-    smaller or 2D case) when a run with it is estimated to fit in ``limit`` (MB), else the
-    iterative one (Krylov + BoomerAMG: memory linear in the unknowns, half the direct
-    one's on the fine level, a tenth on the finer)."""
-    if dimension == 2 or direct_estimate_mb <= limit:
-        return "direct"
+def auto_layer_solver(ldlt_estimate_mb: float, limit: float, dimension: int = 3) -> str:
+    """The layer solver that ``"auto"`` stands for: MUMPS LDL^T (exact, and on the fine level
+    of fig3b W = L 3-6 times faster than the iterative one, faster on every smaller or 2D
+    case; LU's answer at about half its memory) when a run with it is estimated to fit in
+    ``limit`` (MB), else the iterative one (Krylov + BoomerAMG: memory linear in the
+    unknowns, a third of LU's on the fine level)."""
+    if dimension == 2 or ldlt_estimate_mb <= limit:
+        return "ldlt"
     return "iterative"
 
 
 def layer_solver_for(scene, level=None, choice: str | None = None, limit_gb: float | None = None) -> str:
     """``choice`` (default: the scene's ``[solver] layer_solver``, else "auto") with "auto"
-    resolved by :func:`auto_layer_solver`: direct if the run's estimate with it on one
-    rank (the rule does not depend on the rank count) is within the memory limit
+    resolved by :func:`auto_layer_solver`: ldlt if the run's estimate with it on one rank
+    (the rule does not depend on the rank count) is within the memory limit
     (:func:`limit_mb`: ``limit_gb``, EHD_MEMORY_LIMIT_GB or 90 % of this machine)."""
     if choice is None:
         choice = getattr(scene.solver, "layer_solver", None) or "auto"
     if choice not in LAYER_SOLVERS:
         raise ValueError(f"layer solver must be one of {', '.join(LAYER_SOLVERS)}; got {choice!r}")
     if choice == "auto":
-        direct = solve_estimate_mb(scene, level, 1, layer_solver="direct")
-        return auto_layer_solver(direct, limit_mb(limit_gb)[0], scene.dimension)
+        ldlt = solve_estimate_mb(scene, level, 1, layer_solver="ldlt")
+        return auto_layer_solver(ldlt, limit_mb(limit_gb)[0], scene.dimension)
     return choice
 
 
 def solve_estimate_mb(scene, level=None, ranks: int = 1, layer_solver: str | None = None,
                       fluid_model: str | None = None, limit_gb: float | None = None) -> float:
     """Peak resident memory (MB, summed over ranks) of ``ehd3d run`` at ``level``, with
-    ``layer_solver`` ("direct", "iterative" or "auto"; default: the scene's) and
+    ``layer_solver`` ("ldlt", "direct", "iterative" or "auto"; default: the scene's) and
     ``fluid_model`` (default: the scene's ``[fluid] model``); ``limit_gb`` resolves "auto"."""
     d = dofs(scene, level)
-    solver = layer_solver_for(scene, level, layer_solver, limit_gb) if layer_solver != "direct" else "direct"
+    solver = layer_solver if layer_solver in ("ldlt", "direct") else layer_solver_for(scene, level, layer_solver, limit_gb)
     model = fluid_model or getattr(getattr(scene, "fluid", None), "model", None) or "navier-stokes"
     if scene.dimension == 3:
         fluid = 0.0 if model == "lubrication" else LU3D_FLUID_MB * (d["fluid"] / 1e5) ** (4.0 / 3.0)
         if solver == "iterative":
             layer = ITER3D_KB_PER_DOF * d["solid"] / 1024.0
         else:
-            layer = LU3D_SOLID_MB * (d["solid"] / 1e5) ** (4.0 / 3.0)
+            coef = LDLT3D_SOLID_MB if solver == "ldlt" else LU3D_SOLID_MB
+            layer = coef * (d["solid"] / 1e5) ** (4.0 / 3.0)
         work = fluid + layer
     else:
         n = d["solid"] + (0 if model == "lubrication" else d["fluid"])

@@ -43,7 +43,8 @@ scene, so a scene holds only what its case needs)::
     coupling = "iqn-ils"       # ["iqn-ils"] | "aitken"
     tolerance = 1e-8           # [1e-8] relative interface residual, in (0, 1)
     max_iterations = 30        # [30] >= 1
-    layer_solver = "auto"      # ["auto"] | "direct" (MUMPS LU) | "iterative" (Krylov + AMG); auto picks by size
+    layer_solver = "auto"      # ["auto"] | "ldlt" (MUMPS LDL^T) | "direct" (MUMPS LU) | "iterative" (Krylov + AMG);
+                               # auto: ldlt where it fits in memory, else iterative
     layer_rtol = 1e-10         # [1e-10] relative residual of the iterative layer solve, in (0, 1e-4]
     flow_steps = 0             # [0] continuation in the flow rate (Q/n, 2Q/n, ..., Q, each from the last
                                # state): 0 = auto (one step; if the coupling fails, 4, then 16 steps); n in [1, 1000]
@@ -98,7 +99,7 @@ LAYER_SIDES = ("free", "clamped", "rollers")
 FLUID_SIDES = ("no-slip",)
 COUPLINGS = ("iqn-ils", "aitken")
 FLUID_MODELS = ("navier-stokes", "stokes", "lubrication")
-LAYER_SOLVERS = ("auto", "direct", "iterative")
+LAYER_SOLVERS = ("auto", "ldlt", "direct", "iterative")  # the one list (geo.resources, ehd3d take it)
 
 
 # ------------------------------------------------------------------ the tree

@@ -1,4 +1,5 @@
-"""The layer's iterative solver (ehd3d.solid, ``solver="iterative"``) against the direct one,
+"""The layer's iterative solver (ehd3d.solid, ``solver="iterative"``) and its LDL^T
+factorisation (``"ldlt"``) against the direct one (MUMPS LU),
 its failure modes, the incompressible layer (nu = 1/2, mixed form) and the multigrid's
 mesh independence.
 
@@ -65,20 +66,28 @@ def _coupled(solver, formulation, dim, nu=0.45):
 @pytest.mark.mpi
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("formulation", ["mixed", "displacement"])
-def test_iterative_layer_gives_the_direct_gap(dim, formulation):
-    """The coupled solve with the iterative layer against the same solve with MUMPS LU: the
-    gaps agree to the solvers' tolerances (measured 1e-11 .. 1e-10 of the deformation),
-    while the layer moves the gap by order one; the iterations are recorded per solve."""
+@pytest.mark.parametrize("solver", ["iterative", "ldlt"])
+def test_iterative_and_ldlt_layers_give_the_lu_gap(solver, dim, formulation):
+    """The coupled solve with the iterative layer, or with MUMPS LDL^T (one factor of the
+    symmetric matrix; symmetric-indefinite pivoting for the mixed form), against the same
+    solve with MUMPS LU: the gaps agree to the solvers' tolerances (measured 1e-11 .. 1e-10
+    of the deformation for the iterative one, round-off for LDL^T), while the layer moves
+    the gap by order one; the iterative one records its iterations per solve."""
     x_d, g_d, pb_d = _coupled("direct", formulation, dim)
-    x_i, g_i, pb_i = _coupled("iterative", formulation, dim)
+    x_i, g_i, pb_i = _coupled(solver, formulation, dim)
     np.testing.assert_array_equal(x_d, x_i)
     deformation = np.abs(g_d - 1).max()
     assert deformation > 0.3
-    assert np.abs(g_i - g_d).max() < 1e-8 * deformation
     st = pb_i.solid.stats
-    assert st["solver"] == "iterative" and len(st["iterations"]) == len(st["solve_s"]) >= 3
+    assert st["solver"] == solver and pb_d.solid.stats["iterations"] == []
+    if solver == "ldlt":
+        assert np.abs(g_i - g_d).max() < 1e-11 * deformation
+        assert st["iterations"] == [] and pb_i.solid.ksp.getPC().getType() == "cholesky"
+        assert pb_d.solid.ksp.getPC().getType() == "lu"
+        return
+    assert np.abs(g_i - g_d).max() < 1e-8 * deformation
+    assert len(st["iterations"]) == len(st["solve_s"]) >= 3
     assert 0 < max(st["iterations"]) < 200 and min(st["iterations"]) >= 0, st["iterations"]
-    assert pb_d.solid.stats["iterations"] == []
 
 
 def _layer(nx, ny, *, nz=0, nu=0.45, formulation="mixed", solver="iterative", rollers=False, **kw):
@@ -131,7 +140,7 @@ def _owned(f, gdim):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("solver", ["direct", "iterative"])
+@pytest.mark.parametrize("solver", ["direct", "ldlt", "iterative"])
 @pytest.mark.parametrize("dim", [2, 3])
 def test_incompressible_confined_layer_does_not_move_and_carries_the_load_as_pressure(solver, dim):
     """nu = 1/2 (1/lambda = 0), rollers on every side, uniform pressure p: div u = 0 and the

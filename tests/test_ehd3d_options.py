@@ -139,17 +139,21 @@ def test_layer_sides_from_the_command_line(run_cli, tmp_path):
     assert span.max() - span.min() < 1e-5 * scale  # plane strain: flat in z (measured 7e-7)
 
 
-def test_memory_limit_decides_what_auto_layer_solver_picks(run_cli, tmp_path):
+def test_memory_limit_decides_what_auto_layer_solver_picks(run_cli, tmp_path, monkeypatch):
     """[solver] layer_solver = "auto" is resolved once, before the run, with the run's
-    --memory-limit (geo.resources.layer_solver_for: direct if the run's estimate with it fits
-    the limit, else iterative): a limit between the iterative and the direct estimate picks
+    --memory-limit (geo.resources.layer_solver_for: ldlt if the run's estimate with it fits
+    the limit, else iterative): a limit between the iterative and the ldlt estimate picks
     the iterative layer, and run.json says so; without it (this machine's 90 %) auto picks
-    direct. The 3D scene's layer has 8 cells across (coarse: 19764 layer unknowns), where the
-    iterative layer's estimate is below the direct one's; the tolerances are loose (the
-    choice, not the answer, is tested here)."""
-    import geo
+    ldlt. The 3D scene's layer has 8 cells across (coarse: 19764 layer unknowns); at this
+    size LDL^T's estimate is below the iterative one's (the crossing is near 1e5 layer
+    unknowns), so the test scales the LDL^T memory model up 20 times (as for a larger
+    mesh) to put the limit between them; the tolerances are loose (the choice, not the
+    answer, is tested here)."""
     from geo import resources
+    monkeypatch.setattr(resources, "LDLT3D_SOLID_MB", 20 * resources.LDLT3D_SOLID_MB)
     import re
+
+    import geo
     text = re.sub(r"(?m)^ny_solid = \d+", "ny_solid = 8", SCENE_3D.read_text(), count=1)
     for old, new in (("ny_solid = 8", "ny_solid = 8"), ("tolerance = 1e-8", "tolerance = 1e-4"),
                      ('layer_solver = "auto"', 'layer_solver = "auto"\nlayer_rtol = 1e-6')):
@@ -158,20 +162,20 @@ def test_memory_limit_decides_what_auto_layer_solver_picks(run_cli, tmp_path):
     scene = tmp_path / "thick-layer.toml"
     scene.write_text(text)
     sc = geo.load(scene)
-    direct = resources.solve_estimate_mb(sc, "coarse", 1, layer_solver="direct")
+    ldlt = resources.solve_estimate_mb(sc, "coarse", 1, layer_solver="ldlt")
     iterative = resources.solve_estimate_mb(sc, "coarse", 1, layer_solver="iterative")
-    assert iterative < direct
-    limit_gb = 0.5 * (direct + iterative) / 1024.0
-    assert resources.layer_solver_for(sc, "coarse") == "direct"
+    assert iterative < ldlt
+    limit_gb = 0.5 * (ldlt + iterative) / 1024.0
+    assert resources.layer_solver_for(sc, "coarse") == "ldlt"
     small = run_cli(scene, "--memory-limit", f"{limit_gb:.6f}")
     default = run_cli(scene)
-    for r, solver in ((small, "iterative"), (default, "direct")):
+    for r, solver in ((small, "iterative"), (default, "ldlt")):
         info = r["info"]
         assert info["converged"], info["error"]
         assert info["layer_solver"] == solver and info["layer_stats"]["solver"] == solver
         assert info["scene"]["solver"]["layer_solver"] == "auto"
     assert len(small["info"]["layer_stats"]["iterations"]) >= 3 and default["info"]["layer_stats"]["iterations"] == []
     assert small["info"]["memory_estimate_mb"] == pytest.approx(iterative, rel=1e-12)  # checked with what runs
-    assert default["info"]["memory_estimate_mb"] == pytest.approx(direct, rel=1e-12)
+    assert default["info"]["memory_estimate_mb"] == pytest.approx(ldlt, rel=1e-12)
     scale = (default["gap"] - 1).max()
     assert np.abs(small["gap"] - default["gap"]).max() < 1e-2 * scale  # the same answer, to the loose tolerances

@@ -54,7 +54,7 @@ def test_2d_scene_runs_and_writes_its_outputs(tmp_path):
         assert saved["versions"]["dolfinx"].startswith("0.9")
         cfg = saved["config"]  # the resolved configuration the run used
         assert (cfg["level"], cfg["dimension"], cfg["layer_solver"], cfg["layer_solver_setting"]) == \
-            ("coarse", 2, "direct", "auto")
+            ("coarse", 2, "ldlt", "auto")
         assert cfg["p0_Pa"] == pytest.approx(saved["p0_Pa"], rel=1e-15) and cfg["overrides"] == {}
         assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".ehd-output"]  # no temporary left
         assert sorted(p.name for p in out.parent.iterdir()) == ["fig3b-2d"]
@@ -102,7 +102,7 @@ def test_a_scene_and_its_overrides_resolve_into_one_frozen_configuration():
     assert ph is not cfg.physics()  # a fresh Physics each time (the continuation changes its flux)
     assert ph.flux == pytest.approx(2.0 * ph0.flux, rel=1e-15) and ph.p0 == ph0.p0
     assert (ph.nu, ph0.nu, ph.layer_ends, ph0.layer_ends) == (0.3, 0.46, "free", "rollers")
-    assert ph.layer_solver == cfg.layer_solver == "direct"
+    assert ph.layer_solver == cfg.layer_solver == "ldlt"
     assert not cfg.png and base.png
     red = cfg.reduced_inputs()
     confined = lambda n: (1 - n) / ((1 + n) * (1 - 2 * n))

@@ -78,22 +78,33 @@ def test_the_default_limit_is_most_of_this_machine():
     assert 0.85 * resources.machine_memory_mb() < lim <= resources.machine_memory_mb() and "90 %" in src
 
 
-def test_auto_layer_solver_is_the_direct_one_where_it_fits(monkeypatch):
-    """"auto": the direct (LU) layer where the run's direct estimate is within the limit
-    (faster there), the iterative one where it is not (memory linear in the unknowns);
-    2D always direct; an explicit choice is kept."""
+def test_auto_layer_solver_is_ldlt_where_it_fits(monkeypatch):
+    """"auto": the LDL^T layer where the run's estimate with it is within the limit
+    (exact, and faster there), the iterative one where it is not (memory linear in the
+    unknowns); 2D always LDL^T; an explicit choice is kept."""
     s = geo.load(ROOT / "scenes" / "fig3b-table1-wL.toml")
     monkeypatch.setenv(resources.ENV_LIMIT, "21.6")  # 90 % of 24 GB
     assert [resources.layer_solver_for(s, lev) for lev in ("coarse", "medium", "fine", "finer")] == \
-        ["direct", "direct", "direct", "iterative"]
-    monkeypatch.setenv(resources.ENV_LIMIT, "8")
+        ["ldlt", "ldlt", "ldlt", "iterative"]
+    monkeypatch.setenv(resources.ENV_LIMIT, "7")
     assert resources.layer_solver_for(s, "fine") == "iterative"
-    assert resources.layer_solver_for(s, "fine", limit_gb=16.0) == "direct"
+    assert resources.layer_solver_for(s, "fine", limit_gb=16.0) == "ldlt"
     assert resources.layer_solver_for(s, "fine", "direct") == "direct"
     s2 = geo.load(ROOT / "scenes" / "fig3b-table1-2d.toml")
-    assert resources.layer_solver_for(s2, "finest") == "direct"
-    with pytest.raises(ValueError, match="layer solver must be one of direct, iterative, auto"):
+    assert resources.layer_solver_for(s2, "finest") == "ldlt"
+    with pytest.raises(ValueError, match="layer solver must be one of auto, ldlt, direct, iterative"):
         resources.layer_solver_for(s, "fine", "lu")
+
+
+def test_ldlt_layer_estimate_is_within_30_percent_of_the_measured_peaks():
+    """Measured (ehd3d run, 2 ranks, fig3b-table1-wL fine, 223 128 layer unknowns, with the
+    lubrication film, --no-fields --no-png): LDL^T 3360 MB, LU 5600 MB; LDL^T's layer term
+    is about half LU's."""
+    s = geo.load(ROOT / "scenes" / "fig3b-table1-wL.toml")
+    assert resources.dofs(s, "fine")["solid"] == 223128
+    for solver, mb in (("ldlt", 3360), ("direct", 5600)):
+        est = resources.solve_estimate_mb(s, "fine", 2, layer_solver=solver, fluid_model="lubrication")
+        assert est == pytest.approx(mb, rel=0.3), (solver, est, mb)
 
 
 def test_iterative_layer_estimate_is_linear_and_within_30_percent_of_the_measured_peaks():
