@@ -90,10 +90,10 @@ class Plan:
 
 
 def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_model, width_mm, ranks,
-                   memory_limit_gb) -> Plan:
+                   memory_limit_gb, layer_sides=None) -> Plan:
     import geo
     from geo import resources
-    from geo.scene import FLUID_MODELS, LEVELS, from_dict
+    from geo.scene import FLUID_MODELS, LAYER_SIDES, LEVELS, from_dict
     from ehd_reduced.extended import check_layer_args
 
     if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and 1e-5 <= tolerance <= 0.5):
@@ -102,7 +102,11 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
         raise ValueError(f"--max-iterations must be an integer in [1, 50]; got {max_iterations!r}")
     if fluid_model is not None and fluid_model not in FLUID_MODELS:
         raise ValueError(f"--fluid-model must be one of {', '.join(FLUID_MODELS)}; got {fluid_model!r}")
+    if layer_sides is not None and layer_sides not in LAYER_SIDES:
+        raise ValueError(f"--layer-sides must be one of {', '.join(LAYER_SIDES)}; got {layer_sides!r}")
     base = geo.load(scene_path)  # the file's own errors first, named by file, section and key
+    if layer_sides is not None and base.dimension != 3:
+        raise ValueError(f"--layer-sides is the 3D layer's side faces; {scene_path} is a 2D scene (plane strain)")
     if base.layer is not None:
         raise ValueError(f"{scene_path}: [layer] is given: a design starts from the case and its target; use the "
                          f"scene the layer was designed from, or remove [layer]")
@@ -111,6 +115,8 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
         tables.setdefault("case", {})["target"] = target
     if fluid_model is not None:
         tables.setdefault("fluid", {})["model"] = fluid_model
+    if layer_sides is not None:  # a system's data, fixed through the loop: written into every scene file
+        tables.setdefault("boundary", {})["layer_sides"] = layer_sides
     scene = from_dict(tables, str(scene_path))
     if scene.target() is None:
         raise ValueError(f"{scene_path}: [case] target: case {scene.case.name!r} is a forward case without a target "
@@ -298,7 +304,7 @@ def _read_gap(path: Path):
 # ------------------------------------------------------------------ the loop
 def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TOLERANCE,
            max_iterations=DEFAULT_MAX_ITERATIONS, fluid_model=None, width_mm=None, memory_limit_gb=None,
-           comm=None) -> dict:
+           layer_sides=None, comm=None) -> dict:
     """Design a layer (module docstring); returns the design.json dictionary on every rank."""
     from mpi4py import MPI
 
@@ -310,7 +316,7 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
     log = (lambda *a: print(*a, flush=True)) if comm.rank == 0 else (lambda *a: None)
     t_start = time.perf_counter()
     plan = agreed(comm, _check_options, scene_path, target, level, tolerance, max_iterations, fluid_model,
-                  width_mm, comm.size, memory_limit_gb, code=2)
+                  width_mm, comm.size, memory_limit_gb, layer_sides, code=2)
     t0 = time.perf_counter()
     layer = on_root(comm, _start, plan, code=2, catch=(ValueError, RuntimeError))
     t_reduced = time.perf_counter() - t0
@@ -527,7 +533,7 @@ def _gap_png(path: Path, plan: Plan, final: dict, start: dict | None, T: np.ndar
 
 # ------------------------------------------------------------------ command line
 def build_parser() -> argparse.ArgumentParser:
-    from geo.scene import FLUID_MODELS, LEVELS
+    from geo.scene import FLUID_MODELS, LAYER_SIDES, LEVELS
     ap = argparse.ArgumentParser(prog="python -m ehd3d design", description=__doc__.split("\n\n")[0])
     ap.add_argument("scene", help="scene TOML file (its case and target; no [layer])")
     ap.add_argument("--out", required=True, help="output directory (new, empty, or an earlier output of ehd3d)")
@@ -539,6 +545,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-iterations", type=int, default=DEFAULT_MAX_ITERATIONS,
                     help="3D solves at most, both levels together, in [1, 50] (default %(default)s)")
     ap.add_argument("--fluid-model", choices=FLUID_MODELS, help="override the scene's [fluid] model")
+    ap.add_argument("--layer-sides", choices=LAYER_SIDES,
+                    help="3D: override the scene's [boundary] layer_sides (free, clamped: bonded, rollers), held "
+                         "through the loop and written into scene.toml")
     ap.add_argument("--width-mm", type=float, help="2D scenes: the layer's full width in the CAD files (default 2L)")
     ap.add_argument("--memory-limit", type=float, metavar="GB", help="as for ehd3d run")
     return ap
@@ -551,6 +560,6 @@ def main(argv=None) -> int:
     def go():
         rec = design(args.scene, args.out, target=args.target, level=args.level, tolerance=args.tolerance,
                      max_iterations=args.max_iterations, fluid_model=args.fluid_model, width_mm=args.width_mm,
-                     memory_limit_gb=args.memory_limit)
+                     memory_limit_gb=args.memory_limit, layer_sides=args.layer_sides)
         return 0 if rec["converged"] else 1
     return guarded(go, prog="ehd3d design")

@@ -6,7 +6,10 @@ Each scene is designed by its own ``mpirun -n RANKS python3 -m ehd3d design SCEN
 --out OUT/SCENE`` (LEVEL: fine for the 2D scenes, medium in 3D, unless --level is given) (a fresh MPI job each, as a user would run it); then OUT/report.md gets one row
 per scene: the reduced model's layer in 3D (iteration 0, on the loop's level), the designed
 layer's error on the confirmation level, iterations, time, and why a design failed.
-``--reuse`` keeps the designs already in OUT (their design.json) and only writes the table.
+A name ending in ``-sides-clamped`` is the scene without that suffix designed with
+``--layer-sides clamped`` (the layer's side faces bonded; the W = L/10 scenes' second side
+condition). ``--reuse`` keeps the designs already in OUT (their design.json) and only writes
+the table.
 Exit status: 0 when every design converged, 1 otherwise (the table is written either way).
 """
 from __future__ import annotations
@@ -22,14 +25,25 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_SCENES = ("fig3b-table1-2d", "fig3b-table2-2d", "fig6a-table1-2d", "fig6a-table2-2d",
                   "fig3b-table1-wL", "fig3b-table2-wL", "fig6a-table1-wL", "fig6a-table2-wL",
-                  "fig3b-table1-wL10", "fig3b-table2-wL10", "fig6a-table1-wL10", "fig6a-table2-wL10")
+                  "fig3b-table1-wL10", "fig3b-table2-wL10", "fig6a-table1-wL10", "fig6a-table2-wL10",
+                  "fig3b-table1-wL10-sides-clamped", "fig3b-table2-wL10-sides-clamped",
+                  "fig6a-table1-wL10-sides-clamped", "fig6a-table2-wL10-sides-clamped")
+VARIANT = "-sides-clamped"  # a scene name with this suffix: the scene designed with --layer-sides clamped
+
+
+def _scene(name: str):
+    """(scene file, extra ``ehd3d design`` options) of a name of the table."""
+    if name.endswith(VARIANT):
+        return ROOT / "scenes" / f"{name[: -len(VARIANT)]}.toml", ["--layer-sides", "clamped"]
+    return ROOT / "scenes" / f"{name}.toml", []
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m ehd3d design-report", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="results/design", help="output directory (default %(default)s)")
     ap.add_argument("--scenes", nargs="+", default=list(DEFAULT_SCENES), metavar="NAME",
-                    help="scene names under scenes/ (default: the twelve appendix scenes)")
+                    help="scene names under scenes/, NAME-sides-clamped for the scene with bonded layer sides "
+                         "(default: the twelve appendix scenes and the four W = L/10 ones with clamped sides)")
     ap.add_argument("--ranks", type=int, default=2, help="MPI ranks per design, in [1, 256] (default 2)")
     ap.add_argument("--level", default=None, choices=("coarse", "medium", "fine"),
                     help="the loop's level, confirmed on the next finer one (default: fine for the 2D scenes, "
@@ -43,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _tolerance(name: str, given):
     if given is not None:
         return given
-    return 0.01 if name.endswith("-wL10") else 0.005
+    return 0.01 if name.endswith(("-wL10", "-wL10" + VARIANT)) else 0.005
 
 
 def main(argv=None) -> int:
@@ -53,26 +67,26 @@ def main(argv=None) -> int:
         return 2
     scenes = []
     for name in args.scenes:
-        p = ROOT / "scenes" / f"{name}.toml"
+        p, extra = _scene(name)
         if not p.is_file():
             print(f"error: --scenes: no scene {name!r} (no {p})", file=sys.stderr)
             return 2
-        scenes.append((name, p))
+        scenes.append((name, p, extra))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    for name, path in scenes:
+    for name, path, extra in scenes:
         target = out / name
         if args.reuse and (target / "design.json").is_file():
             continue
         level = args.level or ("fine" if name.endswith("-2d") else "medium")
         cmd = ["mpirun", "-n", str(args.ranks), sys.executable, "-m", "ehd3d", "design", str(path), "--level",
-               level, "--tolerance", str(_tolerance(name, args.tolerance)), "--out", str(target)]
+               level, "--tolerance", str(_tolerance(name, args.tolerance)), *extra, "--out", str(target)]
         print("design-report:", " ".join(cmd), flush=True)
         t0 = time.perf_counter()
         rc = subprocess.call(cmd)
         print(f"design-report: {name}: exit {rc} after {time.perf_counter() - t0:.0f} s", flush=True)
     rows, ok = [], True
-    for name, _ in scenes:
+    for name, *_ in scenes:
         f = out / name / "design.json"
         if not f.is_file():
             rows.append(f"| {name} | – | – | – | – | – | no design.json (the run was refused: see its output) |")

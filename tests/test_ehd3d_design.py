@@ -108,11 +108,30 @@ def test_an_unreachable_target_is_refused_before_anything_is_written(tmp_path):
     (("--tolerance", "0"), "--tolerance must lie in"),
     (("--max-iterations", "0"), "--max-iterations must be an integer in"),
     (("--level", "finest"), "invalid choice"),
+    (("--layer-sides", "clamped"), "--layer-sides is the 3D layer's side faces"),
+    (("--layer-sides", "glued"), "invalid choice"),
 ])
 def test_bad_options_are_refused_before_anything_is_written(tmp_path, args, match):
     r = _design_cli(SCENE_2D, *args, "--out", tmp_path / "d")
     assert r.returncode == 2 and match in r.stderr, r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_layer_sides_are_the_system_s_and_reach_the_reduced_model_and_every_scene_file():
+    """--layer-sides clamped on a W = L/10 scene: the plan's scene, its extended layer model and
+    the tables every iteration's scene.toml is written from all have clamped sides; without
+    it, the scene's own (free)."""
+    import tomllib
+
+    from ehd3d.design import _check_options, _scene_text
+    scene = ROOT / "scenes" / "fig3b-table1-wL10.toml"
+    args = (None, "coarse", 0.01, 4, None, None, 1, None)
+    for sides, want in ((None, "free"), ("clamped", "clamped")):
+        plan = _check_options(scene, *args, layer_sides=sides)
+        assert plan.scene.boundary.layer_sides == want and plan.layer_args["sides"] == want
+        assert want in plan.model_note
+        written = tomllib.loads(_scene_text(plan, 22.0, "coarse", True))
+        assert written["boundary"]["layer_sides"] == want
 
 
 def test_the_iteration_limit_ends_the_loop_with_a_record(tmp_path):
