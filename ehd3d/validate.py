@@ -508,7 +508,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "results" / "validation"),
                     help="output directory (default results/validation; `make validate` writes validation/)")
     ap.add_argument("--reuse", action="store_true",
-                    help="keep converged runs of an earlier validation in OUT/runs (or OUT.failed/runs)")
+                    help="keep converged runs of an earlier validation in OUT/runs (or OUT.failed/runs) "
+                         "made from the scene file as it reads now")
     ap.add_argument("--no-stability", action="store_true")
     args = ap.parse_args(argv)
     try:
@@ -537,15 +538,32 @@ def main(argv=None) -> int:
         return 2
 
 
-def _reuse_from(target: Path, rel: Path, dest: Path):
-    """Copy a converged earlier run (target/rel or target.failed/rel) to dest; True if one was found."""
+def _same_scene(info: dict, scene: Path, level: str) -> bool:
+    """Whether a run record was made from ``scene`` as the file reads now, at ``level`` (a
+    changed scene file, e.g. other mesh counts, is not the same run)."""
+    import geo
+
+    from .run import _apply_overrides
+    try:  # the run's own overrides (--thin-floor, ...) applied as the run applied them
+        now = _apply_overrides(geo.load(scene), info.get("overrides"))[0].to_dict()
+    except (ValueError, OSError):
+        return False
+    def norm(d):  # where the file was read from and what the run wrote do not change the solution
+        d = {k: v for k, v in (d or {}).items() if k not in ("source", "output")}
+        return json.dumps(d, sort_keys=True, default=str)
+    return info.get("level") == level and norm(info.get("scene")) == norm(json.loads(json.dumps(now, default=str)))
+
+
+def _reuse_from(target: Path, rel: Path, dest: Path, scene: Path, level: str):
+    """Copy a converged earlier run (target/rel or target.failed/rel) of the same scene file
+    and level to dest; True if one was found."""
     for base in (target, target.with_name(target.name + ".failed")):
         src = base / rel
         try:
             info = json.loads((src / "run.json").read_text())
         except (OSError, ValueError):
             continue
-        if info.get("converged"):
+        if info.get("converged") and _same_scene(info, scene, level):
             shutil.copytree(src, dest, dirs_exist_ok=False)
             return True
     return False
@@ -558,7 +576,7 @@ def _validate(args, scenes, out: Path, target: Path):
 
     def run(scene, level, rel, extra=()):
         d = out / "runs" / rel
-        if args.reuse and _reuse_from(target, Path("runs") / rel, d):
+        if args.reuse and _reuse_from(target, Path("runs") / rel, d, scene, level):
             return _run(scene, level, d, args.ranks, extra, reuse=True)
         return _run(scene, level, d, args.ranks, extra)
 

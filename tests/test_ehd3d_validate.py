@@ -232,3 +232,29 @@ def test_layer_models_table_and_goal():
     text = "\n".join(layer_models_table(res, sens))
     assert "| s1 | 5.00 % | 0.50 % (-5.00) | yes | 12 |" in text
     assert "| s2, layer ends free (medium) | 75.00 % | 0.50 % | yes | 20 |" in text
+
+
+def test_reuse_keeps_only_runs_of_the_scene_file_as_it_reads_now(tmp_path):
+    """--reuse takes an earlier run only if its recorded scene (with its recorded overrides
+    applied, where the file was read from and the output switches aside) is the scene file as
+    it reads now, at the same level: a scene whose mesh counts changed is run again."""
+    import shutil
+
+    from ehd3d.validate import _reuse_from
+    root = Path(__file__).resolve().parents[1]
+    scene = root / "scenes" / "fig3b-table1-wL.toml"
+    for rel, level in (("fig3b-table1-wL-fine", "fine"),
+                       ("stability-thin-floor-2-pc-fig3b-table1-wL-medium", "medium")):  # --thin-floor 0.02
+        dest = tmp_path / "new" / rel
+        assert _reuse_from(root / "validation", Path("runs") / rel, dest, scene, level)
+        assert (dest / "run.json").is_file()
+    assert not _reuse_from(root / "validation", Path("runs") / "fig3b-table1-wL-fine", tmp_path / "x", scene, "medium")
+    changed = tmp_path / "scenes" / "fig3b-table1-wL.toml"
+    changed.parent.mkdir()
+    text = scene.read_text()
+    assert "\nnz = 6" in text
+    changed.write_text(text.replace("\nnz = 6", "\nnz = 12", 1))
+    old = tmp_path / "old" / "runs" / "fig3b-table1-wL-fine"
+    shutil.copytree(root / "validation" / "runs" / "fig3b-table1-wL-fine", old)
+    assert not _reuse_from(tmp_path / "old", Path("runs") / "fig3b-table1-wL-fine", tmp_path / "y", changed, "fine")
+    assert not (tmp_path / "y").exists()
