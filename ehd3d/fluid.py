@@ -39,6 +39,7 @@ from geo import tags
 from .regions import by_name, facet_tags
 
 NITSCHE_GAMMA = 0.02  # penalty 1/(gamma h) = 50/h for Q2 in the no-slip limit
+CONTRACTION = 0.1  # a chord step with a lagged Jacobian must shrink the step at least this much
 
 
 class Fluid:
@@ -161,6 +162,7 @@ class Fluid:
         self.ksp.setFromOptions()
         self.c = None
         self.A = None
+        self.lag_jacobian = True  # keep an earlier geometry's factorisation while it contracts (solve)
 
     @property
     def dofs(self) -> int:
@@ -181,7 +183,17 @@ class Fluid:
         return self.c.dot(vec)
 
     def solve(self, p_in_guess: float, rtol=1e-10, max_iter=25):
-        """Newton's method with the exact flux constraint; returns the number of iterations."""
+        """Newton's method with the exact flux constraint; returns the number of iterations.
+
+        Chord Newton with a lagged Jacobian: the factorisation of an earlier geometry (the
+        previous coupling iteration's) is kept while the steps it gives contract by at least
+        CONTRACTION per step; a step that contracts less asks for the Jacobian of the current
+        geometry, assembled and factorised at the next step. At the Reynolds numbers here
+        (~1e-6) the problem is nearly linear, and once the coupling's interface moves by a
+        fraction of the gap the old factorisation contracts by orders of magnitude per step,
+        so most coupling iterations need none. The flux constraint is exact with any
+        Jacobian (the flux is linear in w), and the converged state is the same to rtol.
+        ``lag_jacobian = False`` factorises at the first step of every solve."""
         import time
         self.update_cell_height()
         if self.c is not None:
@@ -190,14 +202,12 @@ class Fluid:
         self.c.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         self.p_in.value = p_in_guess
         x = self.w.x.petsc_vec
+        need_jacobian = self.A is None or not self.lag_jacobian
         d2 = None
         last = np.inf
         for it in range(1, max_iter + 1):
             t0 = time.perf_counter()
-            # Chord Newton: the Jacobian is assembled and factorised on the first iteration
-            # (the mesh has moved), then reused while the steps shrink fast; at the
-            # Reynolds numbers here (~1e-6) they shrink by orders of magnitude per step.
-            refactor = d2 is None
+            refactor = need_jacobian
             if refactor:
                 if self.A is None:
                     self.A = create_matrix(self.J_form)  # sparsity computed once
@@ -205,12 +215,16 @@ class Fluid:
                 A.zeroEntries()
                 assemble_matrix(A, self.J_form, bcs=self.bcs)
                 A.assemble()
+                self.ksp.setOperators(self.A)  # factorised at the next solve
+                need_jacobian = False
+                if d2 is not None:
+                    d2.destroy()
+                    d2 = None
             R = assemble_vector(self.F_form)
             R.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
             set_bc(R, self.bcs, x, -1.0)  # R = -(0 - x) at Dirichlet dofs: keeps them at 0
             t1 = time.perf_counter()
-            if refactor:
-                self.ksp.setOperators(self.A)
+            if d2 is None:  # the p_in direction, with this solve's inlet and the current factors
                 B = assemble_vector(self.dF_dpin)
                 B.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
                 set_bc(B, self.bcs)
@@ -218,7 +232,8 @@ class Fluid:
                 d2 = self.A.createVecRight()
                 self.ksp.solve(B, d2)
                 B.destroy()
-                self.stats["factorisations"] += 1
+                if refactor:
+                    self.stats["factorisations"] += 1
             d1 = self.A.createVecRight()
             R.scale(-1.0)
             self.ksp.solve(R, d1)
@@ -241,10 +256,10 @@ class Fluid:
             if size <= rtol * scale:
                 d2.destroy()
                 return it
-            if not refactor and size > 0.1 * last:
-                d2.destroy()
-                d2 = None  # slow contraction: a fresh Jacobian next time
+            if not refactor and size > CONTRACTION * last:
+                need_jacobian = True  # slow contraction: the current geometry's Jacobian next
             last = size
+        d2.destroy()
         raise RuntimeError(f"fluid Newton did not converge in {max_iter} iterations (last relative step "
                            f"{size / scale:.2e})")
 

@@ -105,7 +105,7 @@ def _reduced_case(nu, delta_mm, xi, bb=0.0):
     return sysm, red
 
 
-def _coupled_2d(nx, xi, delta_mm=1.0, nu=0.3, comm=MPI.COMM_WORLD, tol=1e-10, bb=None, split=False):
+def _coupled_2d(nx, xi, delta_mm=1.0, nu=0.3, comm=MPI.COMM_WORLD, tol=1e-10, bb=None, split=False, lag=True):
     """The 2D coupled solve of a layer delta_mm xi(x / 10) (x in mm; the reduced model's
     x = x*/(kappa L) = x / 10) with an optional slip b/H = bb(x / 10); returns
     (interface x, gap, reduced result, coupling result, problem)."""
@@ -114,6 +114,7 @@ def _coupled_2d(nx, xi, delta_mm=1.0, nu=0.3, comm=MPI.COMM_WORLD, tol=1e-10, bb
     ph = Physics(L=L, H=H, mu=MU, rho=1e3, E=9.5e3, nu=nu, p0=35.0 * sysm.pressure_scale, flux=Q,
                  slip=None if bb is None else (lambda x: H * bb(x / 10.0)))
     pb = FSIProblem(msh, ct, ph, log=lambda *a: None).setup()
+    pb.fluid.lag_jacobian = lag
     xs = pb.x_if[:, 0]
     gred = np.interp(xs / 10.0, red.x, red.gap)
     d0 = np.zeros_like(pb.x_if)
@@ -142,6 +143,22 @@ def test_coupled_2d_converges_to_the_reduced_model_as_beta_over_kappa_squared():
         assert rel[-1] < bk[-1] ** 2
     order = np.log(rel[0] / rel[1]) / np.log(bk[0] / bk[1])
     assert 1.5 < order < 2.5, (rel, order)
+
+
+@pytest.mark.parametrize("bb", [None, _xi])
+def test_a_lagged_fluid_jacobian_gives_the_same_gap_with_fewer_factorisations(bb):
+    """The fluid's chord Newton keeping an earlier coupling iteration's factorisation (the
+    default) against a fresh Jacobian at every coupling iteration: the same coupled gap to
+    the Newton tolerance, far fewer factorisations (measured 2 against 8 on fig3b Table II 2D
+    fine), also with slip (the Nitsche terms move with the mesh)."""
+    xs, g_lag, _, res_lag, pb_lag = _coupled_2d(60, _xi, delta_mm=1.0, bb=bb)
+    xs2, g_new, _, res_new, pb_new = _coupled_2d(60, _xi, delta_mm=1.0, bb=bb, lag=False)
+    np.testing.assert_array_equal(xs, xs2)
+    assert res_lag.converged and res_new.converged
+    assert np.abs(g_lag - g_new).max() < 1e-8 * np.abs(g_new - 1).max()
+    f_lag, f_new = pb_lag.fluid.stats["factorisations"], pb_new.fluid.stats["factorisations"]
+    assert f_new >= res_new.iterations  # a fresh Jacobian: at least one factorisation per fluid solve
+    assert f_lag <= f_new // 2, (f_lag, f_new)
 
 
 @pytest.mark.slow
