@@ -519,7 +519,7 @@ def main(argv=None) -> int:
         return 2
     from ehd_reduced._io import OutputDir, OutputError
     try:
-        with OutputDir(target, tool="ehd3d validate") as od:
+        with OutputDir(target, tool="ehd3d validate", keep=("design",)) as od:  # make design's output lives there
             failures = _validate(args, scenes, od.tmp, target)
             if not failures:
                 od.commit()

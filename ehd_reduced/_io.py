@@ -198,11 +198,19 @@ class OutputDir:
     write into ``out.tmp``; call ``out.commit()`` to swap it in. Leaving the
     block without a commit (an exception, or a failed run that chose not to
     commit) deletes the temporary directory and leaves the target as it was.
+
+    ``keep``: names of entries of the previous target that another tool writes
+    there (``ehd3d validate`` keeps ``design``, the output of ``ehd3d
+    design-report`` inside validation/); at the commit each is copied into the
+    new directory unless the new one has it, so the swap never deletes them
+    (copied, not moved: an interruption leaves either the old target or the
+    new one, each with them).
     """
 
-    def __init__(self, target, tool: str, what: str = "--out"):
+    def __init__(self, target, tool: str, what: str = "--out", keep: tuple = ()):
         self.target = check_output_dir(target, what)
         self.tool, self.what = tool, what
+        self.keep = tuple(keep)
         self.tmp: Path | None = None
         self._lock_fd = None
         self._lock_path = self.target.parent / f".ehd-lock-{hashlib.sha1(os.fsencode(self.target.name)).hexdigest()[:16]}"
@@ -285,6 +293,13 @@ class OutputDir:
         t, new = self.target, self.tmp
         if t.exists() or t.is_symlink():
             check_output_dir(t, self.what)  # still ours or empty: nobody put files there meanwhile
+            for name in self.keep:
+                src = t / name
+                if (src.exists() or src.is_symlink()) and not (new / name).exists():
+                    if src.is_dir() and not src.is_symlink():
+                        shutil.copytree(src, new / name, symlinks=True)
+                    else:
+                        shutil.copy2(src, new / name, follow_symlinks=False)
             if _exchange(new, t):
                 shutil.rmtree(new, ignore_errors=True)  # now the previous output
             else:

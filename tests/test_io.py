@@ -43,6 +43,35 @@ def test_a_rerun_replaces_the_previous_output_as_a_whole(tmp_path, monkeypatch, 
     assert _listing(tmp_path) == ["out"]
 
 
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two-renames"])
+def test_a_rerun_keeps_what_another_tool_wrote_inside_when_told(tmp_path, monkeypatch, exchange):
+    """keep=("design",): ehd3d validate's rerun into validation/ keeps validation/design (ehd3d
+    design-report's output) as it was, while its own old files go; without keep it would go
+    too; a kept name that the new build writes itself is the new one."""
+    if not exchange:
+        monkeypatch.setattr(_io, "_exchange", lambda a, b: False)
+    out = tmp_path / "validation"
+    _write(out, {"report.md": "old", "old.png": "x"})
+    (out / "design" / "fig3b").mkdir(parents=True)
+    (out / "design" / "fig3b" / "design.json").write_text("{}")
+    (out / "design" / "report.md").write_text("designs")
+    with OutputDir(out, tool="test", keep=("design", "notes.txt")) as od:
+        (od.tmp / "report.md").write_text("new")
+        od.commit()
+    assert _listing(out) == [MARKER, "design", "report.md"]
+    assert (out / "report.md").read_text() == "new"
+    assert (out / "design" / "fig3b" / "design.json").read_text() == "{}"
+    assert (out / "design" / "report.md").read_text() == "designs"
+    assert _listing(tmp_path) == ["validation"]
+    with OutputDir(out, tool="test", keep=("design",)) as od:
+        (od.tmp / "design").mkdir()
+        (od.tmp / "design" / "report.md").write_text("rebuilt")
+        od.commit()
+    assert _listing(out / "design") == ["report.md"] and (out / "design" / "report.md").read_text() == "rebuilt"
+    _write(out, {"report.md": "plain"})
+    assert _listing(out) == [MARKER, "report.md"]
+
+
 def test_a_run_that_fails_or_does_not_commit_leaves_the_previous_output_as_it_was(tmp_path):
     _write(tmp_path / "out", {"run.json": "good"})
     with pytest.raises(RuntimeError):
