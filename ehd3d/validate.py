@@ -106,7 +106,7 @@ def launch(scene, level, out, ranks, extra=(), *, tag="validate", reuse=False, f
         if info.get("converged"):
             info.update(reused=True, returncode=None, command=" ".join(cmd[3:]))
             return info
-    print(f"{tag}:", " ".join(cmd[3:]), flush=True)
+    print(f"{tag}:", " ".join(cmd[3:]), flush=True, file=sys.stderr)  # progress: stdout is the result's
     t0 = time.perf_counter()
     r = subprocess.run(cmd, cwd=ROOT, text=True, capture_output=True)
     info = None
@@ -123,7 +123,7 @@ def launch(scene, level, out, ranks, extra=(), *, tag="validate", reuse=False, f
     if r.returncode != 0 or not info.get("converged"):
         info["stderr_tail"] = (r.stdout[-1000:] + r.stderr[-1000:]).strip()
     print(f"{tag}:   {'converged' if info.get('converged') else 'FAILED: ' + str(info.get('error'))} "
-          f"({info['subprocess_wall_s']:.1f} s)", flush=True)
+          f"({info['subprocess_wall_s']:.1f} s)", flush=True, file=sys.stderr)
     return info
 
 
