@@ -70,7 +70,7 @@ class Plan:
     width_mm: float  # the CAD layer's full width
     memory_limit_gb: float | None
     x: np.ndarray = field(repr=False)  # the reduced grid
-    controls: np.ndarray = field(repr=False)  # the loop level's x nodes, reduced x: the fit's control points
+    controls: dict = field(repr=False)  # level -> its x nodes, reduced x: the fit's control points there
 
     @property
     def L_mm(self) -> float:
@@ -149,8 +149,11 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
     except ValueError as exc:
         model, note = "winkler", f"the paper's Winkler layer (the extended one does not apply: {exc})"
     from geo.mesh import _x_nodes
-    controls = _x_nodes(scene, scene.mesh.counts(level)) / (scene.kappa * 1e3 * scene.L)
-    controls[0], controls[-1] = -1.0 / scene.kappa, 1.0 / scene.kappa
+    controls = {}
+    for lv in (level, confirm):  # the base scene's nodes of each level (a designed layer's mesh grades alike)
+        xc = _x_nodes(scene, scene.mesh.counts(lv)) / (scene.kappa * 1e3 * scene.L)
+        xc[0], xc[-1] = -1.0 / scene.kappa, 1.0 / scene.kappa
+        controls[lv] = xc
     return Plan(scene=scene, tables=tables, scene_file=str(scene_path), target=scene.target(),
                 target_text=target, loop_level=level, confirm_level=confirm, tolerance=float(tolerance),
                 max_iterations=max_iterations, fluid_model=scene.fluid.model, model=model, model_note=note,
@@ -218,10 +221,12 @@ def _floored(plan: Plan, thick: np.ndarray) -> np.ndarray:
 SMOOTHING, MAX_LOG_FACTOR = 1e-3, 4.0
 
 
-def _fit(plan: Plan, target: np.ndarray, base: Layer) -> Layer:
-    """The layer base x exp(s(x)), s a PCHIP through values at the loop level's x nodes (the
-    correction has the resolution of the mesh that judges it: a finer feature the 3D mesh could
-    not hold, the reduced model would trust), whose reduced-model gap
+def _fit(plan: Plan, target: np.ndarray, base: Layer, level: str | None = None) -> Layer:
+    """The layer base x exp(s(x)), s a PCHIP through values at the x nodes of ``level`` (default
+    the loop's; the level whose 3D defect is being corrected: the correction has the resolution
+    of the mesh that judges it: a finer feature that mesh could not hold, the reduced model
+    would trust; and on the confirmation level it can hold the finer level's features, such as
+    the lip at a roller end of a nearly incompressible layer), whose reduced-model gap
     is nearest ``target`` (samples on the grid) in least squares (scipy.optimize.least_squares,
     trust-region reflective, finite-difference Jacobian; a small penalty on the second
     differences of s keeps the correction smooth), at base's outlet pressure. The reduced
@@ -231,7 +236,7 @@ def _fit(plan: Plan, target: np.ndarray, base: Layer) -> Layer:
 
     from ehd_reduced.errors import ChannelClosedError, ConvergenceError
     x = plan.x
-    xc = plan.controls
+    xc = plan.controls[level or plan.loop_level]
     scale = float(np.abs(target).max())
     cache = {}
 
@@ -384,7 +389,7 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
             others = [s for s in same if s is not base][-MAPPING_HISTORY:]
             shifted = base["layer"].reduced_gap + _mapped(omega * (T - base["g"]), base, others)
             try:
-                layer = on_root(comm, _correct, plan, shifted, base["layer"], catch=(Exception,))
+                layer = on_root(comm, _correct, plan, shifted, base["layer"], lvl, catch=(Exception,))
             except RunError as exc:  # on every rank: the reduced inverse refused the corrected target
                 error = f"iteration {k}: the reduced model cannot make the corrected layer: {exc}"
                 break
@@ -447,9 +452,10 @@ def _mapped(defect: np.ndarray, base: dict, others: list) -> np.ndarray:
     return dR @ (Vt.T @ (a / sv)) + defect - U @ a
 
 
-def _correct(plan: Plan, shifted: np.ndarray, base: Layer) -> Layer:
-    """The next layer: the reduced model's fit of the shifted target, from the base layer."""
-    return _fit(plan, shifted, Layer(thick=base.thick, p0_bar=base.p0_bar, reduced_gap=base.reduced_gap))
+def _correct(plan: Plan, shifted: np.ndarray, base: Layer, level: str | None = None) -> Layer:
+    """The next layer: the reduced model's fit of the shifted target, from the base layer, with
+    the control points of ``level`` (the level whose defect is corrected)."""
+    return _fit(plan, shifted, Layer(thick=base.thick, p0_bar=base.p0_bar, reduced_gap=base.reduced_gap), level)
 
 
 def _release(comm) -> float:
