@@ -79,11 +79,14 @@ def main(argv=None) -> int:
         if args.reuse and (target / "design.json").is_file():
             continue
         level = args.level or ("fine" if name.endswith("-2d") else "medium")
-        cmd = ["mpirun", "-n", str(args.ranks), sys.executable, "-m", "ehd3d", "design", str(path), "--level",
-               level, "--tolerance", str(_tolerance(name, args.tolerance)), *extra, "--out", str(target)]
+        # run from the checkout with the scene's path relative to it: the records and scene.toml name
+        # scenes/NAME.toml, not the directory of the clone that ran them
+        cmd = ["mpirun", "-n", str(args.ranks), sys.executable, "-m", "ehd3d", "design",
+               str(path.relative_to(ROOT)), "--level",
+               level, "--tolerance", str(_tolerance(name, args.tolerance)), *extra, "--out", str(target.resolve())]
         print("design-report:", " ".join(cmd), flush=True)
         t0 = time.perf_counter()
-        rc = subprocess.call(cmd)
+        rc = subprocess.call(cmd, cwd=ROOT)
         print(f"design-report: {name}: exit {rc} after {time.perf_counter() - t0:.0f} s", flush=True)
     rows, ok = [], True
     for name, *_ in scenes:
