@@ -487,8 +487,13 @@ def width_conductance(g, bb, weights, side_wall):
     sum_k w_k c(g_k) - side_wall g_e c(g_e), c(g) = g^3 (g + 4 bb) / (g + bb), g of shape
     (points, span) with the side wall last, ``side_wall`` = C_SIDE_WALL / (W / H). Returns
     (conductance, c, dc/dg)."""
-    c = g ** 3 * (g + 4 * bb) / (g + bb)
-    dc = c * (3 / g + 1 / (g + 4 * bb) - 1 / (g + bb))
+    g2 = g * g
+    if not np.any(bb):  # no slip: c = g^3 (the general form below costs three times more)
+        c = g2 * g
+        dc = 3.0 * g2
+    else:
+        c = g2 * g * (g + 4 * bb) / (g + bb)
+        dc = c * (3 / g + 1 / (g + 4 * bb) - 1 / (g + bb))
     return c @ weights - side_wall * g[:, -1] * c[:, -1], c, dc
 
 
