@@ -361,12 +361,17 @@ class Layer:
         return self._band
 
     # ---------------------------------------------------------- use
-    def solve(self, p_nodes):
-        """Surface displacement at the x nodes under the nodal pressure p (one linear solve)."""
+    def displacement(self, p_nodes):
+        """The free displacement dofs under the nodal pressure p: K U = B p (K's sparse LU, made
+        at the first call and kept)."""
         from scipy.sparse.linalg import splu
         if not hasattr(self, "_lu"):
-            self._lu = splu(self.K)
-        return self.S @ self._lu.solve(self.B @ np.asarray(p_nodes, float))
+            self._lu = splu(self.K.tocsc())
+        return self._lu.solve(self.B @ np.asarray(p_nodes, float))
+
+    def solve(self, p_nodes):
+        """Surface displacement at the x nodes under the nodal pressure p (one linear solve)."""
+        return self.S @ self.displacement(p_nodes)
 
     def interpolate(self, values, x):
         """P2 interpolation of nodal values (on self.mesh.nodes) at points x."""
@@ -613,11 +618,8 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
 
     has, flat1, ab0 = bd["has"], bd["flat1"], bd["ab0"]
     p = np.full(nxn, float(p0_bar)) if p_guess is None else np.asarray(p_guess, float).copy()
-    # the layer under the guessed pressure: the same banded system with the film rows as p = guess
-    ab = bd["ab_layer"].copy()
-    rhs = np.zeros(n)
-    rhs[ip] = p
-    U = solve_banded((lo, up), ab, rhs, check_finite=False)[iu]
+    # the layer under the guessed pressure, K U = B p, with the layer's own factorisation (made once)
+    U = layer.displacement(p)
     R, dI = residual(p, U)
     res = np.inf
     for it in range(1, max_iter + 1):
