@@ -25,9 +25,9 @@ the validation's run.json records for MUMPS LU in both fields, and
   hierarchy: about 60 bytes per matrix entry, 170 entries per row, most of it
   BoomerAMG's conversion of the matrix), measured 9.2, 10.5 and 10.45 kB on the
   medium and fine levels and on a 671 000-unknown layer (on one rank 10.0 kB on
-  the fine level). So the finer level (2.16 million layer unknowns) needs about
-  22 GB with the lubrication film, and 63 GB with Navier-Stokes (its LU alone
-  about 41 GB);
+  the fine level). The finer level of fig3b-table1-wL (1.66 million layer
+  unknowns) with the lubrication film: estimated 17.4 GB, measured 17.37 GB;
+  with Navier-Stokes its fluid LU alone would need about 41 GB;
 * 2D: n log n: 2 kB x n x max(1, log2(n) / 15) for all unknowns (fine: 61 MB,
   measured 58); an iterative 2D layer is counted as LU too (an upper bound).
 

@@ -96,15 +96,18 @@ def test_auto_layer_solver_is_ldlt_where_it_fits(monkeypatch):
         resources.layer_solver_for(s, "fine", "lu")
 
 
-def test_ldlt_layer_estimate_is_within_30_percent_of_the_measured_peaks():
-    """Measured (ehd3d run, 2 ranks, fig3b-table1-wL fine, 223 128 layer unknowns, with the
-    lubrication film, --no-fields --no-png): LDL^T 3360 MB, LU 5600 MB; LDL^T's layer term
-    is about half LU's."""
+def test_ldlt_and_finer_estimates_are_within_30_percent_of_the_measured_peaks():
+    """Measured (ehd3d run, 2 ranks, fig3b-table1-wL, --no-fields --no-png): on the fine level
+    (223 128 layer unknowns) with the lubrication film LDL^T 3360 MB, LU 5600 MB (LDL^T's
+    layer term about half LU's), with Navier-Stokes LDL^T 7887 MB and LU 10117 MB; the finer
+    level (1 658 988 layer unknowns) with the film and the iterative layer 17371 MB."""
     s = geo.load(ROOT / "scenes" / "fig3b-table1-wL.toml")
-    assert resources.dofs(s, "fine")["solid"] == 223128
-    for solver, mb in (("ldlt", 3360), ("direct", 5600)):
-        est = resources.solve_estimate_mb(s, "fine", 2, layer_solver=solver, fluid_model="lubrication")
-        assert est == pytest.approx(mb, rel=0.3), (solver, est, mb)
+    assert resources.dofs(s, "fine")["solid"] == 223128 and resources.dofs(s, "finer")["solid"] == 1658988
+    for level, solver, model, mb in (("fine", "ldlt", "lubrication", 3360), ("fine", "direct", "lubrication", 5600),
+                                     ("fine", "ldlt", "navier-stokes", 7887), ("fine", "direct", "navier-stokes", 10117),
+                                     ("finer", "iterative", "lubrication", 17371)):
+        est = resources.solve_estimate_mb(s, level, 2, layer_solver=solver, fluid_model=model)
+        assert est == pytest.approx(mb, rel=0.3), (level, solver, model, est, mb)
 
 
 def test_iterative_layer_estimate_is_linear_and_within_30_percent_of_the_measured_peaks():
