@@ -322,14 +322,16 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
     t_start = time.perf_counter()
     plan = agreed(comm, _check_options, scene_path, target, level, tolerance, max_iterations, fluid_model,
                   width_mm, comm.size, memory_limit_gb, layer_sides, code=2)
-    t0 = time.perf_counter()
-    layer = on_root(comm, _start, plan, code=2, catch=(ValueError, RuntimeError))
-    t_reduced = time.perf_counter() - t0
-    T = plan.target_x
-    log(f"ehd3d design: {Path(plan.scene_file).name}: reduced model {plan.model} ({t_reduced:.2f} s); loop at "
-        f"{plan.loop_level}, confirmation at {plan.confirm_level}, tolerance {plan.tolerance:g}")
-
+    # the output directory first: a second design into the same --out is refused at once, not
+    # after the reduced model's fit; a start that fails (an infeasible target, exit 2) leaves
+    # the directory as it was (the build directory beside it is removed)
     with output_dir(comm, out_dir, "ehd3d design", code=2) as out:
+        t0 = time.perf_counter()
+        layer = on_root(comm, _start, plan, code=2, catch=(ValueError, RuntimeError))
+        t_reduced = time.perf_counter() - t0
+        T = plan.target_x
+        log(f"ehd3d design: {Path(plan.scene_file).name}: reduced model {plan.model} ({t_reduced:.2f} s); loop at "
+            f"{plan.loop_level}, confirmation at {plan.confirm_level}, tolerance {plan.tolerance:g}")
         tmp = Path(out.tmp)
         history, states = [], []
         lvl, omega, error, first = plan.loop_level, 1.0, None, {}

@@ -104,6 +104,26 @@ def test_an_unreachable_target_is_refused_before_anything_is_written(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_second_design_into_a_directory_being_written_is_refused_before_the_reduced_fit(tmp_path):
+    """Another run holds --out: refused (exit 2) before the reduced model's fit (its log line
+    never comes), and an unreachable target into an earlier output leaves that output as it
+    was, with nothing beside it."""
+    from ehd_reduced._io import OutputDir
+    target = tmp_path / "d"
+    with OutputDir(target, tool="test"):  # another run is writing it now
+        r = _design_cli(SCENE_2D, "--level", "coarse", "--out", target)
+    assert r.returncode == 2 and "another run is writing this directory" in r.stderr, r.stderr
+    assert "reduced model" not in r.stdout
+    with OutputDir(target, tool="test") as od:  # an earlier output of the project
+        (od.tmp / "design.json").write_text("{}")
+        od.commit()
+    before = sorted(p.name for p in target.iterdir())
+    r = _design_cli(SCENE_2D, "--target", "0.5", "--level", "coarse", "--out", target)
+    assert r.returncode == 2 and "suction" in r.stderr, r.stderr
+    assert sorted(p.name for p in target.iterdir()) == before and (target / "design.json").read_text() == "{}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]
+
+
 @pytest.mark.parametrize("args,match", [
     (("--tolerance", "0"), "--tolerance must lie in"),
     (("--max-iterations", "0"), "--max-iterations must be an integer in"),
