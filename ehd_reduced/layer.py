@@ -354,10 +354,8 @@ class Layer:
         def dense(r, c, v):
             flat = (up + r - c) * n + c
             return np.bincount(flat, weights=v, minlength=shape[0] * n).reshape(shape)
-        ab_layer = dense(lay_r, lay_c, lay_v)  # the layer's rows, the film rows as p = given
-        ab_layer[up, ip] = 1.0
         self._band = dict(pos=pos, ip=ip, iu=iu, lo=lo, up=up, n=n, ab0=dense(rows0, cols0, vals0),
-                          ab_layer=ab_layer, flat1=(up + rows1 - cols1) * n + cols1, has=has, el=el)
+                          flat1=(up + rows1 - cols1) * n + cols1, has=has, el=el)
         return self._band
 
     # ---------------------------------------------------------- use
@@ -552,7 +550,7 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
     nxn = len(nodes)
     nf = len(layer.free)
     bd = layer.band()
-    pos, ip, iu, lo, up, n = bd["pos"], bd["ip"], bd["iu"], bd["lo"], bd["up"], bd["n"]
+    pos, lo, up = bd["pos"], bd["lo"], bd["up"]
     surf = layer.surface_dofs  # free index of the surface v dof above each node (-1: fixed)
     # quadrature on the 2 ne sub-intervals [x_i, x_{i+1}]
     tq, wq = _gauss01(4)
