@@ -525,8 +525,8 @@ def _gap_png(path: Path, plan: Plan, final: dict, start: dict | None, T: np.ndar
                                                          f"{100 * start['err']:.2g} %")
     ax.plot(final["x3d"], final["g3d"], "C0-", label=f"final design, 3D ({final['level']}): {100 * final['err']:.2g} %")
     ax.set_ylabel("midplane gap / H")
-    sides = plan.tables.get("boundary", {}).get("layer_sides")
-    label = Path(plan.scene_file).stem + (f", layer sides {sides}" if plan.scene.dimension == 3 and sides else "")
+    label = Path(plan.scene_file).stem + ("" if plan.scene.dimension == 2 else
+                                          f", layer sides {plan.scene.boundary.layer_sides}")
     ax.set_title(f"{label}: designed layer (max |gap - target| / max target)", fontsize=10)
     ax.legend(fontsize=8)
     ay.plot(plan.x, final["layer"].thick * plan.L_mm, "C0-", label="final layer")

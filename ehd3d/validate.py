@@ -551,7 +551,7 @@ def _same_scene(info: dict, scene: Path, level: str) -> bool:
     def norm(d):  # where the file was read from and what the run wrote do not change the solution
         d = {k: v for k, v in (d or {}).items() if k not in ("source", "output")}
         return json.dumps(d, sort_keys=True, default=str)
-    return info.get("level") == level and norm(info.get("scene")) == norm(json.loads(json.dumps(now, default=str)))
+    return info.get("level") == level and norm(info.get("scene")) == norm(now)
 
 
 def _reuse_from(target: Path, rel: Path, dest: Path, scene: Path, level: str):
