@@ -190,11 +190,12 @@ class RunConfig:
         kw = self.reduced_inputs()
         return er.solve(kw.pop("xi"), kw.pop("b_over_H"), **kw), self.pressure_scale_Pa
 
-    def extended(self):
+    def extended(self, film="averaged"):
         """The extended layer model (ehd_reduced.extended: the layer's plane-strain elasticity with
         its end conditions and, in 3D, its cross-section with the side condition) on the run's
         layer, slip, material, flow, ends and sides: an ExtendedResult; None at nu = 1/2 (the
-        extended layer is a displacement form, nu < 1/2)."""
+        extended layer is a displacement form, nu < 1/2). ``film``: the film across the width
+        in 3D ("averaged" or "span", :func:`ehd_reduced.extended.solve_extended`)."""
         if self.nu >= 0.5:
             return None
         from ehd_reduced.extended import solve_extended
@@ -202,7 +203,7 @@ class RunConfig:
         width = float("inf") if self.dimension == 2 else self.W / self.L
         return solve_extended(kw.pop("xi"), kw.pop("b_over_H"), beta=self.beta, nu=self.nu, ends=self.layer_ends,
                               width=width, sides=self.layer_sides if self.dimension == 3 else None,
-                              estimate=False, **kw)
+                              estimate=False, film=film, **kw)
 
     def to_dict(self) -> dict:
         """The JSON-able record (every field but the scene and design objects, which run.json

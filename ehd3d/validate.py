@@ -229,6 +229,25 @@ def analyse(name, runs, levels):
     return res
 
 
+def span_film(scene: Path, run_dir: Path, info: dict):
+    """The extended model with the film across the span (film="span") on a 3D run's layer,
+    material and sides, against the run's midplane gap: (x, gap_span, solve time s) on the run
+    CSV's x; None for 2D runs, side rollers (a span-wise uniform layer), nu = 1/2 or a run
+    that did not converge. Reduced-model cost: it is evaluated here, not by ``ehd3d run``."""
+    from .run import prepare
+    if not info.get("converged") or (info.get("boundary") or {}).get("layer_sides") in (None, "rollers"):
+        return None
+    ov = {k: v for k, v in (info.get("overrides") or {}).items() if k not in ("fields", "png")}
+    cfg = prepare(scene, info["level"], ov or None, memory_limit_gb=1e6)
+    if cfg.dimension != 3 or cfg.nu >= 0.5:
+        return None
+    t0 = time.perf_counter()
+    ext = cfg.extended(film="span")
+    wall = time.perf_counter() - t0
+    x = _read_csv(run_dir / "gap_midplane.csv")["x"]
+    return x, ext.gap_at(x), wall
+
+
 def _slug(label):
     keep = "".join(c if c.isalnum() or c in ".-" else "-" for c in label.split(" (")[0].replace("%", "pc"))
     return "-".join(p for p in keep.replace(".", "p").split("-") if p)
@@ -329,23 +348,37 @@ def layer_models_table(results, sensitivity):
     lines = ["", "## Layer models: Winkler (the paper's) and extended (ehd_reduced.extended)", "",
              "Max |gap - reference| / max reference gap on the midplane; the reference is the extrapolated gap "
              "(`gap_ext`) for the scenes and the run itself for the boundary-condition variants. Goal (issue 11): "
-             "the extended model within 1 %, or within a third of Winkler's error where that is above 3 %.", "",
-             "| scene | Winkler | extended (at x) | goal met? | extended solve (ms) |", "|---|---|---|---|---|"]
+             "the extended model within 1 %, or within a third of Winkler's error where that is above 3 %. "
+             "`span film`: the extended model with the film's Reynolds equation across the span "
+             "(`film=\"span\"`, 3D scenes with free or clamped sides; evaluated by `validate` on the same runs).", "",
+             "| scene | Winkler | extended (at x) | goal met? | extended, span film (at x) | goal met? | "
+             "extended solve (ms): averaged, span |", "|---|---|---|---|---|---|---|"]
+
+    def ms(t):
+        return _fmt(t and 1e3 * t, "{:.0f}")
+
     for r in results:
         if "diff_max_extended" not in r:
             continue
         scale = max(r["gap_ext"])
         w, e = r["diff_max"] / scale, r["diff_max_extended"] / scale
+        s = r.get("diff_max_span")
+        span = ("–", "–") if s is None else (f"{100 * s / scale:.2f} % ({r['x_of_diff_max_span']:.2f})",
+                                            "yes" if layer_goal(w, s / scale) else "no")
         lines.append(f"| {r['scene']} | {100 * w:.2f} % | {100 * e:.2f} % ({r['x_of_diff_max_extended']:.2f}) | "
-                     f"{'yes' if layer_goal(w, e) else 'no'} | {_fmt(r.get('extended_time_s') and 1e3 * r['extended_time_s'], '{:.0f}')} |")
+                     f"{'yes' if layer_goal(w, e) else 'no'} | {span[0]} | {span[1]} | "
+                     f"{ms(r.get('extended_time_s'))}, {ms(r.get('span_time_s'))} |")
     for scene, level, name, info in sensitivity:
         gw, ge = (info.get("gap_difference") or {}).get("max"), (info.get("gap_difference_extended") or {}).get("max")
+        gs = (info.get("gap_difference_span") or {}).get("max")
         scale = info.get("gap_max_3d")
         if gw is None or ge is None or not scale:
             continue
         w, e = gw / scale, ge / scale
+        span = ("–", "–") if gs is None else (f"{100 * gs / scale:.2f} %", "yes" if layer_goal(w, gs / scale) else "no")
         lines.append(f"| {scene}, {name} ({level}) | {100 * w:.2f} % | {100 * e:.2f} % | {'yes' if layer_goal(w, e) else 'no'} | "
-                     f"{_fmt((info.get('extended_model') or {}).get('solve_time_s') and 1e3 * info['extended_model']['solve_time_s'], '{:.0f}')} |")
+                     f"{span[0]} | {span[1]} | {ms((info.get('extended_model') or {}).get('solve_time_s'))}, "
+                     f"{ms(info.get('span_time_s'))} |")
     return lines
 
 
@@ -586,6 +619,15 @@ def _validate(args, scenes, out: Path, target: Path):
         runs = {lv: (out / "runs" / f"{name}-{lv}", run(scene, lv, f"{name}-{lv}")) for lv in args.levels}
         res = analyse(name, runs, args.levels)
         res["build"] = level_builds(scene, args.levels)
+        if "gap_extended" in res:
+            lv = [lv for lv in args.levels if runs[lv][1].get("converged")][-1]
+            sp = span_film(scene, *runs[lv])
+            if sp is not None:
+                x = np.asarray(res["x"])
+                gs = np.interp(x, sp[0], sp[1])
+                dx = gs - np.asarray(res["gap_ext"])
+                res.update(gap_extended_span=gs.tolist(), diff_max_span=float(np.abs(dx).max()),
+                           x_of_diff_max_span=float(x[np.argmax(np.abs(dx))]), span_time_s=sp[2])
         results.append(res)
     stability, sensitivity = [], []
     if not args.no_stability:
@@ -600,7 +642,12 @@ def _validate(args, scenes, out: Path, target: Path):
             if scene not in names:
                 continue
             rel = "sensitivity-" + scene + "-" + label.split(" (")[0].replace(" ", "-")
-            sensitivity.append((scene, level, label, run(ROOT / "scenes" / f"{scene}.toml", level, rel, extra)))
+            info = run(ROOT / "scenes" / f"{scene}.toml", level, rel, extra)
+            sp = span_film(ROOT / "scenes" / f"{scene}.toml", out / "runs" / rel, info)
+            if sp is not None:
+                g3 = _read_csv(out / "runs" / rel / "gap_midplane.csv")["gap_3d"]
+                info = dict(info, gap_difference_span=dict(max=float(np.abs(sp[1] - g3).max())), span_time_s=sp[2])
+            sensitivity.append((scene, level, label, info))
     total = time.perf_counter() - t0
     plots(results, out)
     text = report(results, stability, sensitivity, args.levels, args.ranks, total, out)

@@ -11,12 +11,14 @@ Commands
     The case's layer designed for its target with the extended layer model
     (:func:`ehd_reduced.extended.inverse_b_extended`), from the system's starting
     thickness; the summary adds the model's settings and the design's error.
-``predict --case NAME [--system ...] [--layer-model winkler|extended] [--width W|inf] [--sides ...] [--ends ...] [--nu F] [--json] [-o FILE]``
+``predict --case NAME [--system ...] [--layer-model winkler|extended] [--width W|inf] [--sides ...] [--ends ...] [--film averaged|span] [--nu F] [--json] [-o FILE]``
     The midplane gap of the case's paper design (the Winkler inverse-B layer) under
     the chosen layer model: keys x, gap, solve_time_s, layer_model and its settings.
     ``--width`` is W / L (the channel's half-width over L; inf: the 2D slit, the
     default), ``--sides`` the layer's side faces (ignored for inf), ``--ends`` its end
-    faces (rollers by default, as in the scenes), ``--nu`` overrides the system's.
+    faces (rollers by default, as in the scenes), ``--film`` the film at finite width
+    (averaged across the span, the default, or span: its Reynolds equation over (x, z)),
+    ``--nu`` overrides the system's.
 ``solve --xi EXPR --b EXPR --phi0 F --p0-bar F [--gamma F] [--kappa F] [--n N] [--method M] [--json] [-o FILE]``
     The forward problem for a layer profile xi(x) and slip b/H(x) given as
     formulas in x (numbers, ``x``, ``+ - * / **``, ``pi``, ``e`` and the
@@ -245,7 +247,10 @@ def _width_arg(text):
 
 def _layer_settings(args, system):
     nu = system.nu if args.nu is None else args.nu
-    return dict(nu=nu, ends=args.ends, width=args.width, sides=args.sides if math.isfinite(args.width) else None)
+    out = dict(nu=nu, ends=args.ends, width=args.width, sides=args.sides if math.isfinite(args.width) else None)
+    if math.isfinite(args.width):
+        out["film"] = args.film
+    return out
 
 
 def _json_settings(settings):
@@ -280,7 +285,7 @@ def _cmd_predict(args) -> int:
     d = dict(case=res.name, system=args.system, layer_model=args.layer_model, settings=_json_settings(settings),
              x=r.x, gap=r.gap, p=r.p, solve_time_s=wall, pressure_drop=r.pressure_drop,
              beta=res.beta, phi0=kw["phi0"], p0_bar=res.p0_bar, message=r.message)
-    w = "inf (2D slit)" if not math.isfinite(args.width) else f"{args.width:g}, {args.sides} sides"
+    w = "inf (2D slit)" if not math.isfinite(args.width) else f"{args.width:g}, {args.sides} sides, film {args.film}"
     lines = [f"case {res.name} (system {args.system}), its paper design under the {args.layer_model} layer",
              f"  nu = {settings['nu']:g}" + (f", ends {args.ends}, W / L = {w}" if args.layer_model == "extended" else ""),
              _extremes("midplane gap", r.x, r.gap),
@@ -316,7 +321,7 @@ def _design_extended(args) -> int:
              paper_design=dict(beta=res.beta, p0_bar=res.p0_bar, xi=res.xi))
     lines = [f"case {res.name}: {res.title} (system {args.system}), layer designed with the extended layer model",
              f"  nu = {settings['nu']:g}, ends {args.ends}, W / L = "
-             + ("inf (2D slit)" if settings["sides"] is None else f"{args.width:g}, {args.sides} sides"),
+             + ("inf (2D slit)" if settings["sides"] is None else f"{args.width:g}, {args.sides} sides, film {args.film}"),
              f"  beta = {des.beta:.4g} (paper's Winkler design {res.beta:.4g}), phi0 = {des.phi0:.4g}, "
              f"p0_bar = {des.p0_bar:.4g}",
              *[f"    - {s}" for s in des.regularisation],
@@ -407,6 +412,9 @@ def _layer_options(p):
                    help="the layer's side faces at finite width (default free; ignored for --width inf)")
     p.add_argument("--ends", choices=("rollers", "free", "clamped"), default="rollers",
                    help="the layer's end faces (default rollers, as in the scenes)")
+    p.add_argument("--film", choices=("averaged", "span"), default="averaged",
+                   help="at finite width: averaged (default; p uniform across the span) or span (the film's "
+                        "Reynolds equation over (x, z): wide channels with bulging free sides; about a second)")
     p.add_argument("--nu", type=_nu_arg, default=None, help="Poisson's ratio of the layer, in [0, 0.5) "
                    "(default: the system's)")
 

@@ -35,6 +35,7 @@ from .errors import ChannelClosedError, ConvergenceError
 from .forward import ForwardResult
 
 LAYER_MODELS = ("winkler", "extended")
+FILMS = ("averaged", "span")  # at finite width: p uniform across the span, or the film's Reynolds equation over (x, z)
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,12 @@ def default_mesh(ends):
     return (4, 0.1, 0.25) if ends == "rollers" else (8, 0.05, 0.05)
 
 
+def check_film(film):
+    if film not in FILMS:
+        raise ValueError(f"film must be one of {', '.join(map(repr, FILMS))}; got {film!r}")
+    return film
+
+
 def check_layer_args(nu, ends, width, sides):
     """Validate the extended model's settings; returns (nu, ends, width, sides)."""
     if nu is None:
@@ -102,7 +109,7 @@ def check_layer_args(nu, ends, width, sides):
 
 def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu, ends="rollers",
                    width=math.inf, sides="free", x=None, interp="pchip", degree=None, h_max=None,
-                   end_fraction=None, estimate=True) -> ExtendedResult:
+                   end_fraction=None, estimate=True, film="averaged") -> ExtendedResult:
     """The forward problem with the extended layer (module docstring).
 
     Parameters as :func:`ehd_reduced.solve`, and
@@ -115,6 +122,12 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     degree, h_max, end_fraction : the layer's mesh (:class:`ehd_reduced.layer.Layer`); default
         :func:`default_mesh` for the ends.
     estimate : also solve on a mesh of half the resolution for ``error_estimate``.
+    film : at finite width with free or clamped sides, "averaged" (default: the pressure uniform
+        across the span, the conductance averaged over the width) or "span" (the film's Reynolds
+        equation over the channel's plane, :func:`ehd_reduced.layer.span_coupled`: the flow
+        between the bulged side strips and the middle; p and the gap are the midplane's).
+        It matters where the channel is wide against x_c and the sides bulge (W = L, free
+        sides, nu near 1/2); it costs a fixed point of film solves (about a second).
     """
     t0 = time.perf_counter()
     gamma = v.positive("gamma", gamma)
@@ -123,6 +136,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     beta = v.positive("beta", beta)
     p0_bar = v.finite("p0_bar", p0_bar)
     nu, ends, width, sides = check_layer_args(nu, ends, width, sides)
+    film = check_film(film)
     dq, dh, de = default_mesh(ends)
     degree = dq if degree is None else degree
     h_max = dh if h_max is None else v.in_range("h_max", h_max, 1e-4, 1.0)
@@ -161,12 +175,20 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
                       delta=lambda z: delta(z) / W, width_over_H=width / gamma)
         elif finite:  # rollers: plane strain across, s = 1; only the side walls' deficit remains
             kw = dict(section=_Flat(), delta=lambda z: 0 * np.asarray(z, float), width_over_H=width / gamma)
-        return lay, ly.coupled(lay, bb_c, a_w=a * kappa / beta, p0_bar=p0_bar, p_guess=guess, **kw), kw
+        sol = ly.coupled(lay, bb_c, a_w=a * kappa / beta, p0_bar=p0_bar, p_guess=guess, **kw)
+        p_n, w_n, steps = sol.p, sol.w, None
+        if span:
+            P, _, steps, _ = ly.span_coupled(lay, bb_c, a_w=a * kappa / beta, p0_bar=p0_bar, W=W, p_start=sol.p,
+                                             **kw)
+            p_n = P[:, 0]
+            w_n = lay.solve(p_n)
+        return lay, (sol, p_n, w_n, steps), kw
 
-    lay, sol, kw = run(degree, h_max, end_fraction)
+    span = film == "span" and finite and sides != "rollers"
+    lay, (sol, p_nodes, w_nodes, span_steps), kw = run(degree, h_max, end_fraction)
     sec = kw.get("section")
-    p_at = functools.partial(lay.interpolate, sol.p)
-    w_at = functools.partial(lay.interpolate, sol.w)
+    p_at = functools.partial(lay.interpolate, p_nodes)
+    w_at = functools.partial(lay.interpolate, w_nodes)
 
     def mid(z):
         return 1.0 if sec is None else sec.shape(kw["delta"](z))[:, sec.mid]
@@ -180,6 +202,9 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     if sec is None:
         dpdx = model.dpdx_of_gap(g, BB)
         q_mid = np.ones_like(g)
+    elif span:  # the midplane's own flux: its pressure gradient times its conductance
+        dpdx = np.gradient(p, xg)
+        q_mid = dpdx / model.dpdx_of_gap(g, BB)
     else:
         G = 1.0 + a * (kappa / beta) * w_at(xg)[:, None] * sec.shape(kw["delta"](xg))
         cond, _, _ = ly.width_conductance(G, BB[:, None], sec.weights, ly.C_SIDE_WALL / kw["width_over_H"])
@@ -189,7 +214,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     est = np.finfo(float).eps * max(1.0, float(np.abs(p).max()))
     if estimate:
         lay2, sol2, _ = run(max(2, degree - 2), min(1.0, 2 * h_max), min(1.0, 2 * end_fraction))
-        est = max(est, float(np.abs(lay2.interpolate(sol2.p, xg) - p).max()))
+        est = max(est, float(np.abs(lay2.interpolate(sol2[1], xg) - p).max()))
     arrays = dict(x=xg.copy(), p=p, dpdx=dpdx, h=-(g - 1.0) / a, gap=g, shear_bottom=shear, xi=xi_c(xg), b_over_H=BB)
     for name, arr in arrays.items():
         if not np.all(np.isfinite(arr)):
@@ -198,9 +223,12 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
         arr.setflags(write=False)
     settings = dict(layer="extended", nu=nu, ends=ends, width=width, sides=sides if finite else None, beta=beta,
                     degree=degree, h_max=h_max, end_fraction=end_fraction, layer_nodes=len(lay.mesh.nodes),
-                    section_ratios=None if sec is None or isinstance(sec, _Flat) else len(sec.r))
+                    section_ratios=None if sec is None or isinstance(sec, _Flat) else len(sec.r),
+                    film=("span" if span else "averaged") if finite else None,
+                    span_steps=span_steps)
     return ExtendedResult(**arrays, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, method="extended-layer",
-                          message=f"Newton converged in {sol.newton_iterations} iterations (residual {sol.residual:.2g})",
+                          message=f"Newton converged in {sol.newton_iterations} iterations (residual {sol.residual:.2g})"
+                          + (f"; the film across the span in {span_steps} fixed-point steps" if span else ""),
                           n_nodes=len(lay.mesh.nodes), newton_iterations=sol.newton_iterations, error_estimate=est,
                           wall_time_s=time.perf_counter() - t0, pressure_at=p_at, xi_at=xi_c, b_over_H_at=bb_c,
                           layer_model=settings, gap_fn=gap_fn)
@@ -221,7 +249,7 @@ class _Flat:
 
 def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf,
                        sides="free", x=None, xi_floor=1e-3, regularize=True, accept=(), tol=1e-2, max_iter=30,
-                       interp="pchip", degree=None, h_max=None, end_fraction=None, smooth=0.1):
+                       interp="pchip", degree=None, h_max=None, end_fraction=None, smooth=0.1, film="averaged"):
     """Inverse problem B with the extended layer: the profile xi (with beta, phi0, p0_bar) whose
     extended-model midplane gap meets the target.
 
@@ -245,6 +273,7 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     from .errors import InfeasibleTargetError
 
     nu, ends, width, sides = check_layer_args(nu, ends, width, sides)
+    film = check_film(film)
     # the design shapes the layer within the end boundary layers: the finer mesh of the free and
     # clamped ends for every end condition, so that the design does not lean on the mesh
     dq, dh, de = default_mesh("free")
@@ -279,7 +308,7 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
         return b, th / b, solve_extended(th / b, d0.b_over_H_at, gamma=gamma, kappa=kappa, phi0=per_beta * b,
                                          p0_bar=d0.p0_bar, beta=b, nu=nu, ends=ends, width=width, sides=sides, x=xg,
                                          interp=interp, degree=degree, h_max=h_max, end_fraction=end_fraction,
-                                         estimate=False)
+                                         estimate=False, film=film)
     if math.isfinite(width) and sides != "rollers":
         # start nearer: a narrow section deflects s(0; Delta / W) times the plane-strain value
         W = width  # Delta / L over W / L

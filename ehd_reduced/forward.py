@@ -253,7 +253,7 @@ def _default_grid(lo, hi):
     return xg
 
 
-_LAYER_KEYS = ("nu", "beta", "ends", "width", "sides", "degree", "h_max", "end_fraction", "estimate")
+_LAYER_KEYS = ("nu", "beta", "ends", "width", "sides", "degree", "h_max", "end_fraction", "estimate", "film")
 
 
 def _solve_layer_model(layer, xi, b_over_H, *, method, rtol, options, **kw):

@@ -621,6 +621,10 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
     R, dI = residual(p, U)
     res = np.inf
     for it in range(1, max_iter + 1):
+        if float(np.abs(R[:nxn]).max()) <= tol * max(1.0, float(np.abs(p).max())):
+            it -= 1  # converged by the last step (or the guess): round-off leaves a line search nothing to gain
+            res = float(np.abs(R[:nxn]).max())
+            break
         ab = ab0.copy()
         ab.ravel()[:] += np.bincount(flat1, weights=dI[has], minlength=ab.size)
         dz = solve_banded((lo, up), ab, -_to_pos(R, pos), check_finite=False)
@@ -657,3 +661,135 @@ def _to_pos(R, pos):
     out = np.empty_like(R)
     out[pos] = R
     return out
+
+
+# ------------------------------------------------------------------ the film across the span
+class SpanFilm:
+    """The film's Reynolds equation over the channel's plane (x, z), on a frozen gap:
+
+        d/dx (c dp/dx) + (1 / W^2) d/dzeta (c dp/dzeta) = 0,   c = g^3 (g + 4 bb) / (g + bb),
+
+    zeta = z / W in [0, 1] (the half-width, symmetric about the midplane), x in units of x_c
+    and W = W / x_c; p uniform at the inlet (the reference's inlet traction) and at the outlet,
+    no flux through the side wall zeta = 1 or the midplane. The width-averaged film
+    (:func:`coupled`) is its limit of a span-wise conductance that is infinite: the pressure
+    uniform across the span. The side walls' no-slip deficit (a strip C_SIDE_WALL g_e H wide)
+    is taken from the outermost columns' x conductance.
+
+    Finite volumes on the tensor grid of the x nodes and the span-wise points ``zeta``
+    (cell faces half-way between points; two-point fluxes with the mean conductance of the
+    face's points): second order on a smooth grid. ``pressure(c)`` returns p - p_out with unit
+    mean flux, -mean_zeta(c dp/dx) / 12 = 1 (the film's scaling).
+    """
+
+    def __init__(self, x, zeta, W, side_wall=0.0):
+        self.x, self.zeta = np.asarray(x, float), np.asarray(zeta, float)
+        if not (np.all(np.diff(self.x) > 0) and np.all(np.diff(self.zeta) > 0)):
+            raise ValueError("SpanFilm needs increasing x and zeta points")
+        self.W, self.side_wall = float(W), float(side_wall)
+        nx, nz = len(self.x), len(self.zeta)
+        dx, dz = np.diff(self.x), np.diff(self.zeta)
+        self.wz = np.zeros(nz)
+        self.wz[:-1] += dz / 2
+        self.wz[1:] += dz / 2
+        self.wz[0] += self.zeta[0]
+        self.wz[-1] += 1.0 - self.zeta[-1]
+        self.wx = np.zeros(nx)
+        self.wx[:-1] += dx / 2
+        self.wx[1:] += dx / 2
+        self.dx, self.dz = dx, dz
+        ids = np.arange(nx * nz).reshape(nx, nz)
+        self._r = np.concatenate([ids[:-1].ravel(), ids[:, :-1].ravel()])
+        self._q = np.concatenate([ids[1:].ravel(), ids[:, 1:].ravel()])
+        self._inner = ids[1:-1].ravel()
+        self._inlet = ids[0]
+        self.shape = (nx, nz)
+
+    def column_widths(self, g_edge, c_edge=None):
+        """The columns' widths in the x flux, (nx, nz): the control widths less the side walls'
+        strip side_wall g_e, taken from the outermost columns inwards."""
+        wz = np.broadcast_to(self.wz, self.shape).copy()
+        strip = self.side_wall * np.asarray(g_edge, float)
+        for j in range(self.shape[1] - 1, -1, -1):
+            if not np.any(strip > 0):
+                break
+            take = np.minimum(wz[:, j], strip)
+            wz[:, j] -= take
+            strip = strip - take
+        return wz
+
+    def pressure(self, c, g_edge):
+        """p - p_out on the grid, (nx, nz), for the conductance c (nx, nz) and the gap at the
+        side wall g_edge (nx): the linear film with unit mean flux."""
+        from scipy.sparse.linalg import splu
+        nx, nz = self.shape
+        wz = self.column_widths(g_edge)
+        kx = 0.5 * (c[:-1] * wz[:-1] + c[1:] * wz[1:]) / self.dx[:, None]
+        kz = 0.5 * (c[:, :-1] + c[:, 1:]) * self.wx[:, None] / self.dz[None, :] / self.W ** 2
+        k = np.concatenate([kx.ravel(), kz.ravel()])
+        r, q = self._r, self._q
+        n = nx * nz
+        A = sp.csr_matrix((np.concatenate([k, k, -k, -k]), (np.concatenate([r, q, r, q]), np.concatenate([r, q, q, r]))),
+                          shape=(n, n))
+        inner = self._inner
+        rhs = -np.asarray(A[inner][:, self._inlet].sum(axis=1)).ravel()  # p = 1 at the inlet, 0 at the outlet
+        p = np.zeros(n)
+        p[self._inlet] = 1.0
+        p[inner] = splu(A[inner][:, inner].tocsc()).solve(rhs)
+        p = p.reshape(nx, nz)
+        flux = float((kx * (p[:-1] - p[1:])).sum(1).mean()) / 12.0
+        return p / flux
+
+
+def span_coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, section: CrossSection, delta, width_over_H: float,
+                 W: float, p_start, tol=1e-6, max_iter=60, memory=6):
+    """The film across the span (:class:`SpanFilm`) on the layer: each span-wise column of the
+    layer surface moves by s(z; Delta / W) times the length-wise layer's response to that
+    column's pressure, w(x, z) = (M p(., z))(x) s(z), M the layer's surface compliance.
+
+    The fixed point p = F(p) (F: the film on the gap that p makes) is solved by Anderson
+    acceleration from ``p_start`` (the width-averaged film's pressure at the nodes):
+    each step is one set of layer solves (the layer's kept LU) and one film solve.
+    ``tol``: max |F(p) - p| relative to max |p|. Returns (p (nodes, zeta), zeta, steps, change).
+    """
+    from .errors import ConvergenceError
+    nodes = layer.mesh.nodes
+    half = section.z >= -1e-12
+    zeta = section.z[half]
+    S = section.shape(np.asarray(delta(nodes), float))[:, half]
+    BB = np.broadcast_to(np.asarray(bb(nodes), float) if callable(bb) else float(bb), nodes.shape)[:, None]
+    film = SpanFilm(nodes, zeta, W, side_wall=C_SIDE_WALL / float(width_over_H))
+
+    def F(P):
+        g = 1.0 + a_w * layer.solve(P) * S
+        if not np.all(g > 0):
+            i, _ = np.unravel_index(np.argmin(g), g.shape)
+            raise ChannelClosedError(float(nodes[i]), "extended layer model, film across the span")
+        c = g * g * g * (g + 4 * BB) / (g + BB)
+        return p0_bar + film.pressure(c, g[:, -1])
+
+    P = np.repeat(np.asarray(p_start, float)[:, None], len(zeta), 1)
+    scale = max(1.0, float(np.abs(P).max()))
+    X, R = [], []
+    x = P.ravel()
+    first = None
+    for it in range(1, max_iter + 1):
+        f = F(x.reshape(P.shape)).ravel() - x
+        change = float(np.abs(f).max()) / scale
+        first = change if first is None else first
+        if change <= tol:
+            return x.reshape(P.shape), zeta, it - 1, first
+        X.append(x.copy())
+        R.append(f)
+        X, R = X[-memory - 1:], R[-memory - 1:]
+        if len(R) > 1:  # Anderson mixing over the last steps (Walker & Ni 2011, the "type II" form)
+            dR = np.array([R[i + 1] - R[i] for i in range(len(R) - 1)]).T
+            dX = np.array([X[i + 1] - X[i] for i in range(len(X) - 1)]).T
+            gam = np.linalg.lstsq(dR, f, rcond=None)[0]
+            x = x + 0.5 * f - (dX + 0.5 * dR) @ gam
+        else:
+            x = x + 0.5 * f
+        if not np.all(np.isfinite(x)):
+            break
+    raise ConvergenceError(f"extended layer model, film across the span: the fixed point did not converge in "
+                           f"{max_iter} steps (last change {change:.3g} of max p)")

@@ -32,7 +32,7 @@ def test_predict_json_is_the_extended_model_of_the_paper_design():
     d = json.loads(r.stdout)
     for key in ("x", "gap", "solve_time_s", "layer_model", "settings"):
         assert key in d
-    assert d["layer_model"] == "extended" and d["settings"] == dict(nu=0.49, ends="rollers", width=0.1, sides="clamped")
+    assert d["layer_model"] == "extended" and d["settings"] == dict(nu=0.49, ends="rollers", width=0.1, sides="clamped", film="averaged")
     c = cases.run("fig3b", "table2")
     lib = solve_extended(c.xi_at, c.b_over_H_at, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar,
                          beta=c.beta, nu=0.49, width=0.1, sides="clamped", x=c.x)
@@ -42,6 +42,23 @@ def test_predict_json_is_the_extended_model_of_the_paper_design():
     dw = json.loads(w.stdout)
     np.testing.assert_allclose(dw["gap"], c.gap, rtol=1e-12)
     assert np.abs(np.array(d["gap"]) - np.array(dw["gap"])).max() > 0.1  # the sides and the thickness matter
+
+
+def test_predict_film_span_is_the_library_span_film():
+    r = run_cli("predict", "--case", "fig3b", "--system", "table2", "--width", "1", "--layer-model", "extended",
+                "--film", "span", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["settings"]["film"] == "span" and "across the span" in d["message"]
+    c = cases.run("fig3b", "table2")
+    lib = solve_extended(c.xi_at, c.b_over_H_at, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar,
+                         beta=c.beta, nu=0.49, width=1.0, sides="free", x=c.x, film="span")
+    np.testing.assert_allclose(d["gap"], lib.gap, rtol=1e-12)
+    avg = solve_extended(c.xi_at, c.b_over_H_at, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar,
+                         beta=c.beta, nu=0.49, width=1.0, sides="free", x=c.x, estimate=False)
+    assert np.abs(lib.gap - avg.gap).max() > 0.05  # the span's flow raises the inlet gap by 3 % of the max
+    bad = run_cli("predict", "--case", "fig3b", "--width", "1", "--layer-model", "extended", "--film", "2d")
+    assert bad.returncode == 2 and "--film" in bad.stderr
 
 
 def test_predict_width_inf_is_the_slit_and_nu_overrides():
