@@ -7,11 +7,14 @@ Winkler layer and the extended layer (ehd_reduced.extended) with them:
   layer's Poisson ratio nu from 0.3 to 0.499 (``--nu``): the thickness-compressibility number
   Pi = (beta / kappa)^2 / (1 - 2 nu) from 0.2 to 400;
 * 3D, medium level, Reynolds-film fluid (``--fluid-model lubrication``, within 0.2 % of
-  Navier-Stokes on these scenes): the fig3b design with Table I and Table II, half-widths
+  Navier-Stokes on these scenes): the fig3b design (a slender layer, Delta_max / x_c = 0.29)
+  and the fig6a design (a thick one, 0.90), each with Table I and Table II, half-widths
   W / L = 1, 0.3, 0.1, 0.03, free and clamped layer sides: the section's thickness over its
-  half-width, Delta_max / W from 0.06 to 2.
+  half-width, Delta_max / W from 0.06 to 6.
 
-Each point's error is max |gap - reference| / max reference gap on the midplane. Writes
+Each point's error is max |gap - reference| / max reference gap on the midplane, for the
+Winkler layer, the extended layer with the width-averaged film (the default) and, in 3D, with
+the film across the span (``film="span"``, evaluated here on the same runs). Writes
 OUT/map.csv, OUT/map.png (the map) and OUT/runs/ (the reference runs; ``--reuse`` keeps
 converged ones). About 5 minutes on 2 cores.
 """
@@ -31,7 +34,7 @@ NU_2D = (0.3, 0.4, 0.46, 0.49, 0.499)
 CASES_2D = ("fig3b-table1-2d", "fig6a-table1-2d")
 WIDTHS = (1.0, 0.3, 0.1, 0.03)
 Z_GRADING = {1.0: 1000.0, 0.3: 100.0, 0.1: 30.0, 0.03: 10.0}  # as the scenes grade toward the side walls
-BASES_3D = ("fig3b-table1-wL", "fig3b-table2-wL")
+BASES_3D = ("fig3b-table1-wL", "fig3b-table2-wL", "fig6a-table1-wL", "fig6a-table2-wL")
 SIDES = ("free", "clamped")
 
 
@@ -77,7 +80,7 @@ def _errors(run_dir: Path):
 def build(work: Path, ranks: int, reuse: bool):
     from geo.scene import load
 
-    from .validate import launch
+    from .validate import launch, span_film
     rows = []
     for name, path, level, extra, ov in points(work):
         info = launch(path, level, work / "runs" / name, ranks, extra, tag="layer-map", reuse=reuse)
@@ -85,6 +88,11 @@ def build(work: Path, ranks: int, reuse: bool):
             raise RuntimeError(f"layer-map: the reference run {name} failed: {info.get('error')}")
         scene = load(path)
         win, exe = _errors(work / "runs" / name)
+        sp = span_film(path, work / "runs" / name, info)
+        span_err = span_ms = None
+        if sp is not None:
+            ref = np.array([float(r["gap_3d"]) for r in csv.DictReader(open(work / "runs" / name / "gap_midplane.csv"))])
+            span_err, span_ms = float(np.abs(sp[1] - ref).max() / np.abs(ref).max()), 1e3 * sp[2]
         d = scene.design()
         nu = ov.get("nu", scene.system.nu)
         rows.append(dict(point=name, dimension=scene.dimension, level=level, nu=nu,
@@ -92,8 +100,8 @@ def build(work: Path, ranks: int, reuse: bool):
                          sides=ov.get("sides", "") if scene.dimension == 3 else "",
                          beta_over_kappa=d.beta / d.kappa, Pi=(d.beta / d.kappa) ** 2 / (1 - 2 * nu),
                          delta_over_W=(d.beta / (scene.W / scene.L)) if scene.dimension == 3 else 0.0,
-                         error_winkler=win, error_extended=exe,
-                         extended_ms=1e3 * info["extended_model"]["solve_time_s"],
+                         error_winkler=win, error_extended=exe, error_extended_span=span_err,
+                         extended_ms=1e3 * info["extended_model"]["solve_time_s"], extended_span_ms=span_ms,
                          reference_wall_s=info.get("wall_time_s")))
     return rows
 
@@ -102,7 +110,7 @@ def plot(rows, path: Path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(16, 4.8))
     r2 = [r for r in rows if r["dimension"] == 2]
     for case, mk in zip(CASES_2D, "os"):
         rr = sorted((r for r in r2 if r["point"].startswith(case)), key=lambda r: r["Pi"])
@@ -113,19 +121,19 @@ def plot(rows, path: Path):
     a.set_ylabel("max |gap - reference| / max gap (%)")
     a.set_title("2D slit (plane strain), fine level")
     r3 = [r for r in rows if r["dimension"] == 3]
-    for sides, ls in zip(SIDES, ("-", "--")):
-        for base, mk in zip(BASES_3D, "o^"):
+    for ax, sides in zip((b, c), SIDES):
+        for base, mk, ls in zip(BASES_3D, "o^sv", ("-", "-", "--", "--")):
             rr = sorted((r for r in r3 if r["sides"] == sides and r["point"].startswith(base)),
                         key=lambda r: r["delta_over_W"])
             dw = [r["delta_over_W"] for r in rr]
-            nu = rr[0]["nu"] if rr else ""
-            b.loglog(dw, [100 * r["error_winkler"] for r in rr], mk + ls, color="C3",
-                     label=f"Winkler, {sides} sides, nu {nu}")
-            b.loglog(dw, [100 * r["error_extended"] for r in rr], mk + ls, color="C0",
-                     label=f"extended, {sides} sides, nu {nu}")
-    b.set_xlabel(r"$\Delta_{max} / W$ (layer thickness over channel half-width)")
-    b.set_title("3D, fig3b design, medium level, Reynolds film")
-    for ax in (a, b):
+            lab = f"{base[:5]}, nu {rr[0]['nu']}" if rr else base
+            ax.loglog(dw, [100 * r["error_winkler"] for r in rr], mk + ls, color="C3", label=f"Winkler, {lab}")
+            ax.loglog(dw, [100 * r["error_extended"] for r in rr], mk + ls, color="C0", label=f"extended, {lab}")
+            ax.loglog(dw, [100 * r["error_extended_span"] for r in rr], mk + ls, color="C2", mfc="none",
+                      label=f"extended + span film, {lab}")
+        ax.set_xlabel(r"$\Delta_{max} / W$ (layer thickness over channel half-width)")
+        ax.set_title(f"3D, medium level, Reynolds film, {sides} layer sides")
+    for ax in (a, b, c):
         ax.axhline(1.0, color="k", lw=0.6, ls=":")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
