@@ -40,6 +40,7 @@ from .regions import by_name, facet_tags
 
 NITSCHE_GAMMA = 0.02  # penalty 1/(gamma h) = 50/h for Q2 in the no-slip limit
 CONTRACTION = 0.1  # a chord step with a lagged Jacobian must shrink the step at least this much
+LAGGED_FIRST_STEP = 0.05  # ... and its first step may move the state by at most this fraction of it
 
 
 class Fluid:
@@ -193,6 +194,9 @@ class Fluid:
         fraction of the gap the old factorisation contracts by orders of magnitude per step,
         so most coupling iterations need none. The flux constraint is exact with any
         Jacobian (the flux is linear in w), and the converged state is the same to rtol.
+        A lagged step that grows, or a first lagged step larger than LAGGED_FIRST_STEP of the
+        state, is undone and the current Jacobian made (an earlier geometry too far away: the
+        stiff nu = 0.499 layer of fig6a diverged under it).
         ``lag_jacobian = False`` factorises at the first step of every solve."""
         import time
         self.update_cell_height()
@@ -240,6 +244,8 @@ class Fluid:
             t2 = time.perf_counter()
             c2 = self.flux(d2)
             lam = (self.flux_target - self.flux(x) - self.flux(d1)) / c2
+            if not refactor:
+                x_old, p_old = x.copy(), float(self.p_in.value)
             x.axpy(1.0, d1)
             x.axpy(lam, d2)
             x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
@@ -253,6 +259,19 @@ class Fluid:
             self.stats["assembly_s"] += t1 - t0
             self.stats["solve_s"] += t2 - t1
             self.stats["newton_iterations"] += 1
+            if not refactor and (size > last or (last == np.inf and size > LAGGED_FIRST_STEP * scale)):
+                # a lagged Jacobian that does not contract (or whose first step moves the state by
+                # more than LAGGED_FIRST_STEP of it: an earlier geometry too far from this one) is
+                # not trusted with the state: the step is undone and the current Jacobian made
+                x_old.copy(x)
+                x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+                self.p_in.value = p_old
+                x_old.destroy()
+                self.stats["lagged_steps_undone"] = self.stats.get("lagged_steps_undone", 0) + 1
+                need_jacobian = True
+                continue
+            if not refactor:
+                x_old.destroy()
             if size <= rtol * scale:
                 d2.destroy()
                 return it

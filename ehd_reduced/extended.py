@@ -191,7 +191,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     w_at = functools.partial(lay.interpolate, w_nodes)
 
     def mid(z):
-        return 1.0 if sec is None else sec.shape(kw["delta"](z))[:, sec.mid]
+        return 1.0 if sec is None else sec.mid_shape(kw["delta"](z))
 
     def gap_fn(z):
         return 1.0 + a * (kappa / beta) * w_at(z) * mid(z)
@@ -245,6 +245,9 @@ class _Flat:
 
     def shape(self, r):
         return np.ones((np.size(r), 3))
+
+    def mid_shape(self, r):
+        return np.ones(np.size(r))
 
 
 def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf,

@@ -468,6 +468,15 @@ class CrossSection:
         t = (lr - g[k]) / (g[k + 1] - g[k])
         return (1 - t) * self._entries[k].at(z) + t * self._entries[k + 1].at(z)
 
+    def mid_shape(self, r):
+        """s(0) for each thickness ratio in r (the midplane column of :meth:`shape`, alone)."""
+        lr = np.log(np.clip(np.asarray(r, float), self.r[0], self.r[-1]))
+        g = np.log(self.r)
+        k = np.clip(np.searchsorted(g, lr) - 1, 0, len(g) - 2)
+        t = (lr - g[k]) / (g[k + 1] - g[k])
+        col = self.shapes[:, self.mid]
+        return (1 - t) * col[k] + t * col[k + 1]
+
     def shape(self, r):
         """s(z) at the section points for each thickness ratio in r: (len(r), len(z))."""
         lr = np.log(np.clip(np.asarray(r, float), self.r[0], self.r[-1]))
@@ -653,7 +662,7 @@ def coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, p_guess=None, tol=1e
         raise ConvergenceError(f"extended layer model: Newton did not converge in {max_iter} iterations "
                                f"(film residual {res:.3g})")
     w = surface(U)
-    mid = 1.0 if section is None else section.shape(np.asarray(delta(nodes), float))[:, section.mid]
+    mid = 1.0 if section is None else section.mid_shape(np.asarray(delta(nodes), float))
     return CoupledSolution(nodes, p, w, 1.0 + a_w * w * mid, it, res, layer)
 
 

@@ -100,6 +100,34 @@ def test_thin_floor_above_the_thinnest_point_is_clamped_and_reported(tmp_path):
     assert on_disk["thin_spots"]["count"] == t["count"]
 
 
+@pytest.mark.dolfinx
+def test_lagged_jacobian_survives_the_stiff_thick_layer(tmp_path, monkeypatch):
+    """fig6a Table I 2D at nu = 0.499 (its 4.5 mm layer: Pi = 400): the fluid's lagged Jacobian
+    diverged here at every flow step (fluid Newton did not converge, all three continuation
+    attempts) until a lagged step that grows, or moves the state by more than 5 % at once,
+    is undone for the current Jacobian. Same gap as with a fresh Jacobian at every step."""
+    pytest.importorskip("dolfinx")
+    from mpi4py import MPI
+
+    from ehd3d import fluid
+    from ehd3d import run as er
+    scene = Path(__file__).resolve().parents[1] / "scenes" / "fig6a-table1-2d.toml"
+    ov = dict(fields=False, png=False, nu=0.499)
+    lagged = er.run(scene, tmp_path / "lag", level="coarse", comm=MPI.COMM_WORLD, overrides=ov)
+    assert lagged["converged"], lagged["error"]
+    assert lagged["fluid_stats"]["lagged_steps_undone"] > 0
+    orig = fluid.Fluid._solver
+
+    def fresh(self):
+        orig(self)
+        self.lag_jacobian = False
+    monkeypatch.setattr(fluid.Fluid, "_solver", fresh)
+    ref = er.run(scene, tmp_path / "fresh", level="coarse", comm=MPI.COMM_WORLD, overrides=ov)
+    assert ref["converged"] and ref["fluid_stats"]["factorisations"] > lagged["fluid_stats"]["factorisations"]
+    g = [np.loadtxt(tmp_path / d / "gap_midplane.csv", delimiter=",", skiprows=1)[:, 1] for d in ("lag", "fresh")]
+    assert np.abs(g[0] - g[1]).max() < 1e-8 * g[1].max()
+
+
 # ---------------------------------------------------------------- the sweep's rows and table
 def _write_run(d, x, gap, converged=True, **extra):
     d.mkdir(parents=True)
