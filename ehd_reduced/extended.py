@@ -13,10 +13,21 @@ elastic response to the whole pressure field p(x):
   rollers), and the film's flux is the conductance averaged across the width, less the
   no-slip side walls' deficit; the gap reported is the midplane's, z = 0.
 
+* ``film="span"`` (finite width): the film's Reynolds equation over the channel's plane
+  instead of the pressure uniform across the span: the flow between the bulged side strips
+  and the middle (:func:`ehd_reduced.layer.span_coupled`).
+
+The inverse problems: :func:`inverse_b_extended` (the layer for a target gap, iterated from
+the paper's design) and :func:`inverse_a_extended` (the slip for a target gap on a given
+layer: direct, the layer being linear). Inverse C has nothing of the layer in it (the bottom
+shear of a slip on a known gap), so it is the paper's for either layer model.
+
 What it leaves out (and what that is worth, measured against the 2D and 3D references in
-``validation/report.md``): the fluid's shear on the layer (~1e-4 of the gap), the coupling of
-the cross-section's and the length-wise responses beyond their product (the corners where
-the layer's ends meet its sides), and the film's own span-wise pressure variation.
+``validation/report.md``): the fluid's shear on the layer (~1e-4 of the gap); the coupling of
+the cross-section's and the length-wise responses beyond their product, which matters where
+the layer is thick against x_c and free at its sides (fig6a's 4.6-9.2 mm layer at W = L: the
+product's midplane compliance under a uniform load is up to 11 % above a 3D elasticity solve of
+the same layer); and, with the default averaged film, the film's span-wise pressure variation.
 """
 from __future__ import annotations
 
@@ -404,3 +415,154 @@ def _smooth(x, y, width):
         k = np.exp(-0.5 * ((x[m] - x[i]) / w) ** 2)
         out[i] = float((k * y[m]).sum() / k.sum())
     return out
+
+
+def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf, sides="free",
+                       x=None, b_cap=10.0, regularize=True, accept=(), tol=1e-3, interp="pchip", degree=None,
+                       h_max=None, end_fraction=None):
+    """Inverse problem A with the extended layer: the slip b/H (and p0_bar) that give a target
+    midplane gap on a given layer xi.
+
+    The layer is linear, so the target fixes the pressure without iteration: the surface
+    displacement w that the target needs at the layer's x nodes (the midplane's over its
+    section shape s(0) at finite width) is M p, M the layer's surface compliance (one column
+    per node from the layer's kept LU), so p solves M p = w: in least squares for a cubic
+    spline on the layer's element edges (half as many coefficients as nodes: the inverse of
+    the smoothing M would amplify whatever in w is not smooth, such as a sampled target's
+    interpolation error), and p0_bar is p at the outlet. The
+    film's flux condition then gives the slip pointwise: in the slit t = g^3 p',
+    bb = -(g / 4) (12 + t) / (3 + t) (as the Winkler inverse A); at finite width the bb whose
+    width-averaged conductance (side walls' deficit included) carries the unit flux,
+    -p' cond(bb) / 12 = 1 (cond increases with bb; bisection). Regularisation (shift, cap), ``accept`` and the
+    verification are :func:`ehd_reduced.inverse_a`'s, with the extended model's forward
+    solve; ``tol`` (default 1e-3 of the max target) is the round trip's discretisation (the
+    film between the layer's nodes), not the model's accuracy.
+
+    Clamped ends are refused (the surface cannot move at a clamped end face: M is singular
+    there). The width-averaged film only: the span film's midplane pressure depends on the
+    slip across the whole span, not on the local slip alone.
+    """
+    from scipy.interpolate import BSpline
+
+    from . import inverse as inv
+    nu, ends, width, sides = check_layer_args(nu, ends, width, sides)
+    if ends == "clamped":
+        raise ValueError("ends='clamped' has no inverse A: the layer's surface cannot move at a clamped end face, "
+                         "so no pressure gives a target gap other than 1 there; use ends 'rollers' or 'free'")
+    gamma = v.positive("gamma", gamma)
+    kappa = v.kappa(kappa)
+    phi0 = v.positive("phi0", phi0)
+    beta = v.positive("beta", beta)
+    b_cap = v.positive("b_cap", b_cap)
+    tol = v.in_range("tol", tol, 0.0, 1.0, lo_open=True)
+    acc = inv._accept_arg(accept, "A", ("shift", "cap"))
+    dq, dh, de = default_mesh(ends)
+    degree = dq if degree is None else degree
+    h_max = dh if h_max is None else v.in_range("h_max", h_max, 1e-4, 1.0)
+    end_fraction = de if end_fraction is None else v.in_range("end_fraction", end_fraction, 1e-3, 1.0)
+    lo, hi = -1.0 / kappa, 1.0 / kappa
+    xg = inv._grid(x, kappa)
+    g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
+    xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
+    a = phi0 / gamma
+    a_w = a * kappa / beta
+    finite = math.isfinite(width)
+    if finite and width / gamma < 10.0:
+        raise ValueError(f"width (W / L) must be at least 10 gamma = {10 * gamma:.3g}; got {width!r}")
+    W = width / kappa
+
+    def delta(z):
+        return (beta / kappa) * xi_c(z)
+
+    lay = _layer(delta, kappa, nu, ends, degree, h_max, end_fraction)
+    nodes = lay.mesh.nodes
+    sec = None
+    if finite and sides != "rollers":
+        r = delta(nodes) / W
+        sec = _section(float(r.min()), float(r.max()), nu, sides, max(8, degree + 2))
+    elif finite:
+        sec = _Flat()
+
+    def s_mid(z):
+        return np.ones(np.shape(z)) if sec is None else sec.mid_shape(delta(z) / W)
+
+    w_n = (g(nodes) - 1.0) / (a_w * s_mid(nodes))
+    M = lay.S @ lay.displacement(np.eye(len(nodes)))
+    cond_m = np.linalg.cond(M)
+    if not np.isfinite(cond_m) or cond_m > 1e12:
+        raise ConvergenceError(f"extended inverse A: the layer's surface compliance is singular (condition "
+                               f"number {cond_m:.3g}); a surface that cannot move somewhere")
+    # p as a cubic spline on the layer's element edges (half as many coefficients as nodes),
+    # fitted in least squares, M p(nodes) = w: the inverse of a smoothing operator amplifies
+    # whatever in w is not smooth (a sampled target's interpolation error), the spline does not
+    edges = lay.mesh.edges
+    knots = np.concatenate([[edges[0]] * 3, edges, [edges[-1]] * 3])
+    B = BSpline.design_matrix(nodes, knots, 3).toarray()
+    coef = np.linalg.lstsq(M @ B, w_n, rcond=None)[0]
+    P = BSpline(knots, coef, 3)
+    dP = P.derivative()
+    p0_bar = float(P(hi))
+
+    def w_at(z):
+        return lay.interpolate(w_n, z)
+
+    def cond_of(z, bb):
+        """The film's width-averaged conductance at z for slip bb (arrays of one shape)."""
+        if sec is None:
+            gz = g(z)
+            return gz ** 3 * (gz + 4 * bb) / (gz + bb)
+        G = 1.0 + a_w * w_at(z)[:, None] * sec.shape(delta(z) / W)
+        return ly.width_conductance(G, np.asarray(bb, float)[:, None], sec.weights,
+                                    ly.C_SIDE_WALL / (width / gamma))[0]
+
+    def raw(z):
+        z = np.asarray(z, float)
+        need = -12.0 / dP(z)  # the conductance that carries the unit flux
+        if sec is None:
+            gz = g(z)
+            t = gz ** 3 * dP(z)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return -0.25 * gz * (12.0 + t) / (3.0 + t)
+        # cond(bb) is increasing and concave in bb on (-g_min/4, inf), from 0 to its perfect-slip
+        # limit: Newton from the left end climbs monotonically to the root
+        G = 1.0 + a_w * w_at(z)[:, None] * sec.shape(delta(z) / W)
+        gmin = G.min(axis=1)
+        side = ly.C_SIDE_WALL / (width / gamma)
+        om = sec.weights
+        G3, G4 = G ** 3, G ** 4
+        sup = 4.0 * (G3 @ om - side * G[:, -1] * G3[:, -1])
+        bb = -0.25 * gmin * (1.0 - 1e-9)
+        for _ in range(100):
+            bq = bb[:, None]
+            c = G3 * (G + 4 * bq) / (G + bq)
+            dc = 3.0 * G4 / (G + bq) ** 2
+            f = c @ om - side * G[:, -1] * c[:, -1] - need
+            df = dc @ om - side * G[:, -1] * dc[:, -1]
+            step = -f / df
+            bb = bb + np.where(need < sup, step, 0.0)
+            if np.all(np.abs(step[need < sup]) <= 1e-13 * np.maximum(1.0, np.abs(bb[need < sup]))):
+                break
+        out = np.where(need < sup, bb, np.inf)
+        return np.where(~(need > 0), -np.inf, out)  # a rising pressure: no slip gives it
+
+    def why(kind, xw):
+        z = np.array([float(xw)])
+        gz, dpz = float(g(z)[0]), float(dP(z)[0])
+        head = (f"at x = {xw:.6g} the target gap {gz:.4g} needs the layer pressure p = {float(P(z)[0]):.4g} "
+                f"with dp/dx = {dpz:.4g}")
+        if kind == "cap":
+            return f"{head}: close to the perfect-slip gradient, it needs b/H > b_cap = {b_cap:g}"
+        if dpz >= 0.0:
+            return f"{head} >= 0: the pressure would rise along the flow, which no slip can make (p' < 0 always)"
+        return f"{head}, steeper than the flow without slip allows: only a negative slip length steepens it"
+
+    raw_f = raw
+    if sec is not None:  # the slip of the width-averaged film on a fine grid, once, as a quintic spline
+        xs = np.linspace(lo, hi, inv._SPLINE_POINTS)
+        if np.all(np.isfinite(raw(xs))):
+            raw_f = inv._fast(raw, lo, hi)
+    bb_fn, steps, changing = inv._regularise_slip(raw_f, lo, hi, xg, b_cap, regularize, "A", why)
+    fwd = solve_extended(xi_c, bb_fn, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, beta=beta, nu=nu, ends=ends,
+                         width=width, sides=sides, x=xg, interp=interp, degree=degree, h_max=h_max,
+                         end_fraction=end_fraction, estimate=False)
+    return inv._design("A", xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, acc, tol, xi_c, bb_fn)

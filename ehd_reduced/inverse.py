@@ -327,8 +327,14 @@ def _slip_reason_a(g, P, dP, b_cap):
 
 
 def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0, regularize=True, accept=(),
-              tol=1e-6, interp="pchip", max_memory=None) -> DesignResult:
+              tol=None, interp="pchip", max_memory=None, layer="winkler", **layer_options) -> DesignResult:
     """Inverse problem A: slip b/H (and p0_bar) that give a target gap for a given layer xi.
+
+    ``layer="winkler"`` (the default) is the paper's layer and everything below.
+    ``layer="extended"``: the slip for the extended layer model's midplane gap, by
+    :func:`ehd_reduced.extended.inverse_a_extended`; it needs ``beta`` and takes ``nu``
+    (required), ``ends`` (rollers or free), ``width``, ``sides`` and the layer mesh as
+    keywords; ``tol`` defaults to 1e-3 there.
 
     Parameters
     ----------
@@ -351,6 +357,21 @@ def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0,
         Largest accepted max |gap - target| / max target (default 1e-6).
     max_memory : memory limit (see :mod:`ehd_reduced.memory`).
     """
+    if layer != "winkler":
+        from . import extended
+        if layer not in extended.LAYER_MODELS:
+            raise ValueError(f"layer must be one of {', '.join(map(repr, extended.LAYER_MODELS))}; got {layer!r}")
+        if beta is None:
+            raise ValueError("beta is required for layer='extended' (max Delta / L, the layer's thickness, > 0)")
+        if layer_options.get("nu") is None:
+            raise ValueError("nu is required for layer='extended' (the layer's Poisson ratio, in [0, 0.5))")
+        return extended.inverse_a_extended(gap, xi, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=x, b_cap=b_cap,
+                                           regularize=regularize, accept=accept, interp=interp,
+                                           **({} if tol is None else {"tol": tol}), **layer_options)
+    if layer_options:
+        raise ValueError(f"{', '.join(sorted(layer_options))}: not an option of inverse_a with layer='winkler' "
+                         "(nu, ends, width, sides are the extended layer's: layer='extended')")
+    tol = 1e-6 if tol is None else tol
     gamma = v.positive("gamma", gamma)
     kappa = v.kappa(kappa)
     phi0 = v.positive("phi0", phi0)
