@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("validate", help="the appendix scenes at several levels against the reduced model", add_help=False)
     sub.add_parser("layer-map", help="where the Winkler and extended layer models hold (see ehd3d.layer_map)",
                    add_help=False)
+    sub.add_parser("layer-check", help="a scene's layer alone: 3D elasticity against the reduced layer model "
+                   "(see ehd3d.layer_check)", add_help=False)
     return ap
 
 
@@ -70,6 +72,9 @@ def main(argv=None) -> int:
     if argv and argv[0] == "layer-map":
         from .layer_map import main as map_main
         return map_main(argv[1:])
+    if argv and argv[0] == "layer-check":
+        from .layer_check import main as check_main
+        return check_main(argv[1:])
     if argv and argv[0] == "bench":
         from .bench import main as bench_main
         return bench_main(argv[1:])

@@ -120,23 +120,31 @@ def plot(rows, path: Path):
     a.set_xlabel(r"$\Pi = (\beta/\kappa)^2 / (1 - 2\nu)$")
     a.set_ylabel("max |gap - reference| / max gap (%)")
     a.set_title("2D slit (plane strain), fine level")
+    from matplotlib.lines import Line2D
     r3 = [r for r in rows if r["dimension"] == 3]
+    marks = {}
     for ax, sides in zip((b, c), SIDES):
         for base, mk, ls in zip(BASES_3D, "o^sv", ("-", "-", "--", "--")):
             rr = sorted((r for r in r3 if r["sides"] == sides and r["point"].startswith(base)),
                         key=lambda r: r["delta_over_W"])
+            if not rr:
+                continue
             dw = [r["delta_over_W"] for r in rr]
-            lab = f"{base[:5]}, nu {rr[0]['nu']}" if rr else base
-            ax.loglog(dw, [100 * r["error_winkler"] for r in rr], mk + ls, color="C3", label=f"Winkler, {lab}")
-            ax.loglog(dw, [100 * r["error_extended"] for r in rr], mk + ls, color="C0", label=f"extended, {lab}")
-            ax.loglog(dw, [100 * r["error_extended_span"] for r in rr], mk + ls, color="C2", mfc="none",
-                      label=f"extended + span film, {lab}")
+            marks[base] = (mk, ls, f"{base[:5]} (Delta/x_c {rr[0]['beta_over_kappa']:.2f}), nu {rr[0]['nu']}")
+            ax.loglog(dw, [100 * r["error_winkler"] for r in rr], mk + ls, color="C3")
+            ax.loglog(dw, [100 * r["error_extended"] for r in rr], mk + ls, color="C0")
+            ax.loglog(dw, [100 * r["error_extended_span"] for r in rr], mk + ls, color="C2", mfc="none")
         ax.set_xlabel(r"$\Delta_{max} / W$ (layer thickness over channel half-width)")
         ax.set_title(f"3D, medium level, Reynolds film, {sides} layer sides")
+    models = [Line2D([], [], color=c_, label=n) for c_, n in
+              (("C3", "Winkler"), ("C0", "extended (averaged film)"), ("C2", "extended, span film"))]
+    designs = [Line2D([], [], color="0.3", marker=m, ls=ls_, label=t) for m, ls_, t in marks.values()]
+    a.legend(fontsize=7)
+    b.legend(handles=models, fontsize=7, loc="lower left")
+    c.legend(handles=designs, fontsize=7, loc="upper left")
     for ax in (a, b, c):
         ax.axhline(1.0, color="k", lw=0.6, ls=":")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

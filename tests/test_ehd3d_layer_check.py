@@ -1,0 +1,54 @@
+"""ehd3d layer-check: the 3D layer-only solve against closed forms and the reduced model's
+cross-section, and its refusals."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.dolfinx
+def test_uniform_layer_on_rollers_is_winkler_exactly():
+    """Uniform thickness, rollers at the ends and the sides: uniaxial strain, u = Delta p / (lambda + 2G)
+    exactly (Q2 holds the linear field), in the 3D solve and in the reduced model."""
+    pytest.importorskip("dolfinx")
+    from ehd3d.layer_check import reduced, solve_3d
+    delta = lambda x: 0.8 + 0 * np.asarray(x, float)  # noqa: E731
+    x, z, r3 = solve_3d(delta, 0.2, 0.45, 5.0, "rollers", "rollers", nx=4, ny=2, nz=3)
+    assert np.abs(r3 - 1.0).max() < 1e-8
+    assert np.abs(reduced(delta, 0.2, 0.45, 5.0, "rollers", "rollers", x, z) - 1.0).max() < 1e-8
+
+
+@pytest.mark.dolfinx
+def test_uniform_layer_with_free_sides_is_the_reduced_cross_section():
+    """Uniform thickness with free sides and rollers at the ends: the 3D surface is the plane-strain
+    cross-section's shape at every x (an independent FE: ehd_reduced's section, P2 x degree 8 in
+    (y, z), against dolfinx Q2 hexahedra): 3D midplane ratios 1.4659, 1.4761, 1.4819 with 2, 4, 8
+    cells through the thickness against the section's 1.4881 (the free edge's corner singularity
+    slows the 3D convergence); at 8 cells within 1 % on the midplane and 2 % away from the edge."""
+    pytest.importorskip("dolfinx")
+    from ehd3d.layer_check import reduced, solve_3d
+    delta = lambda x: 1.0 + 0 * np.asarray(x, float)  # noqa: E731
+    x, z, r3 = solve_3d(delta, 0.2, 0.49, 5.0, "rollers", "free", nx=2, ny=8, nz=32)
+    rr = reduced(delta, 0.2, 0.49, 5.0, "rollers", "free", x, z)
+    mid = np.isclose(z, 0.0)
+    assert np.ptp(r3[mid]) < 1e-6 * r3[mid].mean()  # x-invariant
+    assert r3[mid].min() > 1.1
+    assert np.abs(rr[mid] / r3[mid] - 1).max() < 0.01
+    inner = z < 0.9 * 5.0
+    assert np.abs(rr[inner] / r3[inner] - 1).max() < 0.02
+
+
+@pytest.mark.dolfinx
+@pytest.mark.parametrize("argv, needle", [
+    (["scenes/fig3b-table1-2d.toml"], "needs a 3D scene"),
+    (["scenes/fig3b-table1-wL.toml", "--nu", "0.5"], "--nu must lie in [0, 0.5)"),
+])
+def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys, argv, needle):
+    pytest.importorskip("dolfinx")
+    from ehd3d.cli import main
+    out = tmp_path / "lc"
+    assert main(["layer-check", str(ROOT / argv[0]), *argv[1:], "--out", str(out)]) == 2
+    assert needle in capsys.readouterr().err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
