@@ -8,7 +8,8 @@ Chebyshev solver at rtol = 1e-14 (the tests check it against scipy's DOP853). ``
 runs on this machine (at least 5 runs or 0.3 s). The second table times the
 100-point pressure-drop curve of figure 9 (fig4b, profiled layer). The third times the
 layer models side by side on the 1001-point grid (the paper's designs of fig3b, Table I
-and II, in the 2D slit and at W = L/10 with free sides): the Winkler solve (auto, rtol
+and II, in the 2D slit and at W = L/10 with free sides; Table II at W = L with free sides
+and either film): the Winkler solve (auto, rtol
 1e-8) and the extended layer's (ehd_reduced.extended) cold, in a fresh state (the layer
 assembled and, at finite width, the cross-sections solved), and warm (the same layer
 solved again, as in a flow sweep or a design loop).
@@ -82,15 +83,16 @@ def run(quick=False):
     return rows, tcurve
 
 
-LAYER_CASES = (("fig3b", "table1", float("inf"), None), ("fig3b", "table2", float("inf"), None),
-               ("fig3b", "table1", 0.1, "free"), ("fig3b", "table2", 0.1, "free"))
+LAYER_CASES = (("fig3b", "table1", float("inf"), None, "averaged"), ("fig3b", "table2", float("inf"), None, "averaged"),
+               ("fig3b", "table1", 0.1, "free", "averaged"), ("fig3b", "table2", 0.1, "free", "averaged"),
+               ("fig3b", "table2", 1.0, "free", "averaged"), ("fig3b", "table2", 1.0, "free", "span"))
 
 
 def layer_rows():
     """Time per forward solve of the Winkler and the extended layer (see the module docstring)."""
     from . import extended, layer, params
     rows = []
-    for name, system, width, sides in LAYER_CASES:
+    for name, system, width, sides, film in LAYER_CASES:
         c = cases.run(name, system)
         nu = params.system(system).nu
         kw = dict(gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar)
@@ -98,7 +100,7 @@ def layer_rows():
 
         def ext():
             return extended.solve_extended(c.xi_at, c.b_over_H_at, beta=c.beta, nu=nu, width=width, sides=sides,
-                                           estimate=False, **kw)
+                                           estimate=False, film=film, **kw)
 
         def cold():
             extended._LAYERS.clear()
@@ -106,9 +108,10 @@ def layer_rows():
             extended._section.cache_clear()
             return ext()
         _, t_cold = _timed(cold, min_runs=3, min_time=0.0)
-        r, t_warm = _timed(ext)
+        r, t_warm = _timed(ext, min_runs=3 if film == "span" else 5)
         diff = float(np.abs(r.gap - c.gap).max() / np.abs(c.gap).max())
-        rows.append(dict(case=f"{name}, {system}", width=width, sides=sides or "", winkler_ms=1e3 * t_w,
+        rows.append(dict(case=f"{name}, {system}", width=width, sides=sides or "", film=film if sides else "",
+                         winkler_ms=1e3 * t_w,
                          extended_cold_ms=1e3 * t_cold, extended_warm_ms=1e3 * t_warm,
                          layer_nodes=r.layer_model["layer_nodes"], newton=r.newton_iterations,
                          extended_vs_winkler=diff))
@@ -116,11 +119,12 @@ def layer_rows():
 
 
 def format_layer_table(rows) -> str:
-    lines = ["| case | W / L | sides | Winkler (ms) | extended, cold (ms) | extended, warm (ms) | layer nodes | "
-             "Newton | max gap change vs Winkler |", "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| case | W / L | sides | film | Winkler (ms) | extended, cold (ms) | extended, warm (ms) | layer nodes | "
+             "Newton | max gap change vs Winkler |", "|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         w = "inf (slit)" if not np.isfinite(r["width"]) else f"{r['width']:g}"
-        lines.append(f"| {r['case']} | {w} | {r['sides'] or '-'} | {r['winkler_ms']:.2f} | {r['extended_cold_ms']:.1f} | "
+        lines.append(f"| {r['case']} | {w} | {r['sides'] or '-'} | {r['film'] or '-'} | {r['winkler_ms']:.2f} | "
+                     f"{r['extended_cold_ms']:.1f} | "
                      f"{r['extended_warm_ms']:.1f} | {r['layer_nodes']} | {r['newton']} | "
                      f"{100 * r['extended_vs_winkler']:.1f} % |")
     return "\n".join(lines)
