@@ -129,8 +129,9 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
     everything below. ``layer="extended"`` is the layer as plane-strain elasticity with its
     end conditions and, at finite width, its cross-section (:mod:`ehd_reduced.extended`): it
     takes ``nu`` (required), ``beta`` (required: the layer's thickness max Delta / L enters),
-    ``ends`` ("rollers", "free", "clamped"), ``width`` (W / L, inf = the slit) and ``sides``
-    ("free", "clamped", "rollers") as keywords, and returns an ExtendedResult (a
+    ``ends`` ("rollers", "free", "clamped"), ``width`` (W / L, inf = the slit), ``sides``
+    ("free", "clamped", "rollers") and ``film`` ("averaged" across the span, or "span": the
+    film's Reynolds equation over (x, z)) as keywords, and returns an ExtendedResult (a
     ForwardResult); ``method``, ``rtol`` and the Winkler solvers' options do not apply to it.
 
     Parameters
