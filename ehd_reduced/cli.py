@@ -292,6 +292,8 @@ def _cmd_predict(args) -> int:
              f"  gap at the inlet {r.gap[0]:.5g}, at x = 0 {np.interp(0.0, r.x, r.gap):.5g}, at the outlet {r.gap[-1]:.5g}",
              f"  pressure drop = {r.pressure_drop:.6g}",
              f"  solve time {1e3 * wall:.1f} ms ({r.message})"]
+    lines += [f"  caution: {c}" for c in getattr(r, "layer_model", {}).get("cautions", ())]
+    d["cautions"] = list(getattr(r, "layer_model", {}).get("cautions", ()))
     _emit(args, d, "\n".join(lines))
     return 0
 

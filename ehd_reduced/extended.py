@@ -97,6 +97,30 @@ def default_mesh(ends):
     return (4, 0.1, 0.25) if ends == "rollers" else (8, 0.05, 0.05)
 
 
+def cautions(beta, kappa, nu, width, sides, film):
+    """Where the extended model is known to miss (``docs/layer-map.png``, ``ehd3d layer-check``):
+    short notes for a result's ``layer_model["cautions"]``; empty where the references hold it
+    within about 1 % of the max gap."""
+    out = []
+    if not math.isfinite(width) or sides == "rollers":
+        return out
+    thick, dw, wx = beta / kappa, beta / width, width / kappa  # Delta_max / x_c, Delta_max / W, W / x_c
+    if sides == "free" and nu >= 0.48:
+        if film == "averaged" and wx >= 2.0 and thick < 0.5:
+            out.append(f"nearly incompressible layer (nu = {nu:g}) free at its sides in a wide channel (W = {wx:.3g} "
+                       "x_c): the side strips bulge and carry most of the flux; film='span' is the accurate film here "
+                       "(fig3b Table II at W = L: 3.4 % of the max gap averaged, 0.24 % span)")
+        elif not (film == "span" and wx >= 2.0 and thick < 0.5):
+            out.append(f"nearly incompressible layer (nu = {nu:g}) free at its sides: the reduced model misses the 3D "
+                       "reference by 2-8 % of the max gap at Delta/W = 0.06-2 (layer map, Table II)")
+    if thick > 0.5 and (sides == "free" and dw < 1.5 or sides == "clamped" and dw > 1.5):
+        out.append(f"a layer thick against x_c (Delta_max / x_c = {thick:.3g}, Delta_max / W = {dw:.3g}, {sides} sides): "
+                   "its length-wise and span-wise responses couple beyond their product (up to 10 % of its compliance "
+                   "on fig6a, up to 11 % of the max gap in the layer map); check the layer with "
+                   "`python3 -m ehd3d layer-check`")
+    return out
+
+
 def check_film(film):
     if film not in FILMS:
         raise ValueError(f"film must be one of {', '.join(map(repr, FILMS))}; got {film!r}")
@@ -236,7 +260,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
                     degree=degree, h_max=h_max, end_fraction=end_fraction, layer_nodes=len(lay.mesh.nodes),
                     section_ratios=None if sec is None or isinstance(sec, _Flat) else len(sec.r),
                     film=("span" if span else "averaged") if finite else None,
-                    span_steps=span_steps)
+                    span_steps=span_steps, cautions=cautions(beta, kappa, nu, width, sides, film))
     return ExtendedResult(**arrays, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, method="extended-layer",
                           message=f"Newton converged in {sol.newton_iterations} iterations (residual {sol.residual:.2g})"
                           + (f"; the film across the span in {span_steps} fixed-point steps" if span else ""),

@@ -139,3 +139,21 @@ def test_newton_stops_when_the_guess_already_solves_the_film():
     wink = er.solve(1.0, 0.0, **kw)
     assert ext.newton_iterations <= 1
     assert np.abs(ext.gap - wink.gap).max() < 1e-9 * wink.gap.max()
+
+
+def test_cautions_name_where_the_references_found_the_model_off():
+    """The result says where the layer map and layer-check found the extended model off (and
+    nothing where they hold it): the averaged film in a wide channel with bulging sides, free
+    sides at nu = 0.49, a thick layer; none for fig3b Table I, or Table II with the span film."""
+    c = ex.cautions
+    assert c(0.058, 0.2, 0.46, 1.0, "free", "averaged") == []
+    assert c(0.059, 0.2, 0.49, 1.0, "free", "span") == []
+    assert c(0.059, 0.2, 0.49, 1.0, "clamped", "averaged") == []
+    assert c(0.059, 0.2, 0.49, math.inf, None, "averaged") == []
+    assert "film='span' is the accurate film" in c(0.059, 0.2, 0.49, 1.0, "free", "averaged")[0]
+    assert "2-8 %" in c(0.059, 0.2, 0.49, 0.1, "free", "averaged")[0]
+    thick = c(0.184, 0.2, 0.46, 1.0, "free", "averaged")
+    assert len(thick) == 1 and "layer-check" in thick[0]
+    assert "layer-check" in c(0.184, 0.2, 0.49, 0.03, "clamped", "averaged")[0]
+    r = _fig3b_table2(1.0, "averaged")
+    assert r.layer_model["cautions"] == c(r.layer_model["beta"], r.kappa, 0.49, 1.0, "free", "averaged")
