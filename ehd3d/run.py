@@ -6,8 +6,11 @@ Outputs (only what the scene asks for):
   [-1/kappa, 1/kappa]), ``gap_3d`` (at z = 0 in 3D), ``gap_reduced`` (ehd_reduced
   on the same xi, b and p0_bar: the paper's Winkler layer) and ``gap_extended`` (the
   extended layer of ehd_reduced.extended with the run's nu, layer ends and sides; absent
-  at nu = 1/2); run.json ``gap_difference`` and ``gap_difference_extended`` hold their
-  max and L2 differences from the reference, ``extended_model`` its settings and time;
+  at nu = 1/2) and, in 3D with free or clamped layer sides, ``gap_extended_span`` (the same
+  with the film across the span, ``film="span"``); run.json ``gap_difference``,
+  ``gap_difference_extended`` and ``gap_difference_extended_span`` hold their max and L2
+  differences from the reference, ``extended_model`` and ``extended_model_span`` their
+  settings and time;
 * ``gap_spanwise.csv`` (3D, ``[output] spanwise``): ``z`` (z*/L), ``gap_3d`` at x = 0,
   ``z_deformed`` (where the point is after the deformation, (z* + u_z)/L); gap_midplane.csv
   likewise ends with ``x_deformed`` (the gaps are read at the undeformed positions: at a
@@ -496,19 +499,28 @@ def _layer_strain(pb, comm):
 
 
 def _extended(config, info):
-    """The extended layer model's solution for the run, or None (its reason in info): a
-    comparison, never the reason a run fails."""
-    try:
-        ext = config.extended()
-    except Exception as exc:
-        info["extended_model"] = dict(error=f"{type(exc).__name__}: {exc}")
-        return None
-    info["extended_model"] = dict(error="nu = 1/2: the extended layer needs nu < 1/2") if ext is None else \
-        dict(ext.layer_model, solve_time_s=ext.wall_time_s)
-    return ext
+    """The extended layer model's solutions for the run, (averaged film, span film), each None
+    where it does not apply or failed (its reason in info): a comparison, never the reason a
+    run fails. The span film only in 3D with free or clamped layer sides."""
+    out = []
+    for film, key in (("averaged", "extended_model"), ("span", "extended_model_span")):
+        if film == "span" and (config.dimension != 3 or config.layer_sides in (None, "rollers")):
+            out.append(None)
+            continue
+        try:
+            ext = config.extended(film=film)
+        except Exception as exc:
+            info[key] = dict(error=f"{type(exc).__name__}: {exc}")
+            out.append(None)
+            continue
+        info[key] = dict(error="nu = 1/2: the extended layer needs nu < 1/2") if ext is None else \
+            dict(ext.layer_model, solve_time_s=ext.wall_time_s)
+        out.append(ext)
+    return tuple(out)
 
 
-def _write_outputs(scene, pb, result, red, out: Path, info, comm, ext=None):
+def _write_outputs(scene, pb, result, red, out: Path, info, comm, exts=(None, None)):
+    ext, ext_span = exts
     H = pb.phys.H
     kL = scene.kappa * pb.phys.L
     x_if, d_if = result.x_if, result.d_if
@@ -535,6 +547,13 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, ext=None):
             max=float(np.abs(gm - ge).max()), l2=float(np.sqrt(np.trapezoid((gm - ge) ** 2, xm) / (xm[-1] - xm[0]))))
         cols.append("gap_extended")
         vals.append(ge)
+    gs = None
+    if ext_span is not None:
+        gs = ext_span.gap_at(np.clip(xm, ext_span.x[0], ext_span.x[-1]))
+        info["gap_difference_extended_span"] = dict(
+            max=float(np.abs(gm - gs).max()), l2=float(np.sqrt(np.trapezoid((gm - gs) ** 2, xm) / (xm[-1] - xm[0]))))
+        cols.append("gap_extended_span")
+        vals.append(gs)
     target = scene.target() if scene.layer is not None else None
     if target is not None:  # a given layer (ehd3d design's scene.toml): how far from the target it is
         gt = np.asarray(target(xm), dtype=float) * np.ones_like(xm)
@@ -561,7 +580,7 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, ext=None):
     if scene.output.fields:
         _write_fields(pb, out, comm)
     if scene.output.png and comm.rank == 0:
-        _gap_png(out / "gap.png", xm, gm, gr, scene, info, ge, None if target is None else gt)
+        _gap_png(out / "gap.png", xm, gm, gr, scene, info, ge, None if target is None else gt, gs)
     if scene.output.png:
         _layer_png(pb, out / "layer.png", comm)
 
@@ -625,7 +644,7 @@ def _nodal(msh, f):
     return vals
 
 
-def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None, gt=None):
+def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None, gt=None, gs=None):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     fig = Figure(figsize=(7.0, 4.6))
@@ -636,6 +655,8 @@ def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None, gt=None):
     ax.plot(xm, gr, "k--", label="reduced model (Winkler layer, the paper's)")
     if ge is not None:
         ax.plot(xm, ge, "C2-", lw=1.2, label="reduced model, extended layer")
+    if gs is not None:
+        ax.plot(xm, gs, "C1-", lw=1.0, label="reduced model, extended layer, span film")
     if gt is not None:
         ax.plot(xm, gt, "-", color="0.5", lw=3, alpha=0.4, label="target (the layer's design)")
     ax.axhline(1.0, color="0.7", lw=0.8)
@@ -648,6 +669,8 @@ def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None, gt=None):
     ax2.plot(xm, gm - gr, "k.-", ms=3, label="reference - Winkler")
     if ge is not None:
         ax2.plot(xm, gm - ge, "C2.-", ms=3, label="reference - extended")
+    if gs is not None:
+        ax2.plot(xm, gm - gs, "C1.-", ms=3, label="reference - extended, span film")
     if gt is not None:
         ax2.plot(xm, gm - gt, ".-", color="0.5", ms=3, label="reference - target")
     if ge is not None or gt is not None:

@@ -233,10 +233,14 @@ def span_film(scene: Path, run_dir: Path, info: dict):
     """The extended model with the film across the span (film="span") on a 3D run's layer,
     material and sides, against the run's midplane gap: (x, gap_span, solve time s) on the run
     CSV's x; None for 2D runs, side rollers (a span-wise uniform layer), nu = 1/2 or a run
-    that did not converge. Reduced-model cost: it is evaluated here, not by ``ehd3d run``."""
+    that did not converge. The run's own ``gap_extended_span`` column where it has one, else
+    evaluated here (reduced-model cost) for runs made before ``ehd3d run`` wrote it."""
     from .run import prepare
     if not info.get("converged") or (info.get("boundary") or {}).get("layer_sides") in (None, "rollers"):
         return None
+    csv_ = _read_csv(run_dir / "gap_midplane.csv")
+    if "gap_extended_span" in csv_:  # ehd3d run wrote it (runs since the span film came in)
+        return csv_["x"], csv_["gap_extended_span"], (info.get("extended_model_span") or {}).get("solve_time_s")
     ov = {k: v for k, v in (info.get("overrides") or {}).items() if k not in ("fields", "png")}
     cfg = prepare(scene, info["level"], ov or None, memory_limit_gb=1e6)
     if cfg.dimension != 3 or cfg.nu >= 0.5:

@@ -44,7 +44,7 @@ def _read(out):
     span = None
     if (out / "gap_spanwise.csv").exists():
         span = np.loadtxt(out / "gap_spanwise.csv", delimiter=",", skiprows=1, ndmin=2)
-    return dict(info=info, x=x, gap=g, reduced=gr, span=span)
+    return dict(info=info, x=x, gap=g, reduced=gr, span=span, out=out)
 
 
 @pytest.fixture(scope="module")
@@ -137,6 +137,15 @@ def test_layer_sides_from_the_command_line(run_cli, tmp_path):
     assert g[:-1].min() > 1.2 and g[0] > 1.9
     span = rollers["span"][:, 1]
     assert span.max() - span.min() < 1e-5 * scale  # plane strain: flat in z (measured 7e-7)
+    # the reduced model with the film across the span: written for free and clamped sides, not rollers
+    for r in (free, clamped):
+        info = r["info"]
+        assert info["extended_model_span"]["film"] == "span" and info["extended_model_span"]["span_steps"] >= 1
+        assert info["gap_difference_extended_span"]["max"] < 0.1 * scale
+    assert "extended_model_span" not in rollers["info"]
+    with open(free["out"] / "gap_midplane.csv") as f:
+        cols = next(csv.reader(f))
+    assert cols[:5] == ["x", "gap_3d", "gap_reduced", "gap_extended", "gap_extended_span"]
 
 
 def test_memory_limit_decides_what_auto_layer_solver_picks(run_cli, tmp_path, monkeypatch):
