@@ -65,7 +65,7 @@ demo: env
 	@echo
 	@echo "make demo: reduced-model figures (paper figures 2-9) in results/figures/"
 	@echo "make demo: 3D reference of fig3b (Table I, W = L) in results/fig3b-table1-wL/:"
-	@echo "           gap.png (3D against the reduced model, Winkler and extended layers), layer.png,"
+	@echo "           gap.png (3D against the reduced model: Winkler, extended, extended with the span film), layer.png,"
 	@echo "           gap_midplane.csv, gap_spanwise.csv, run.json, fields/ (ParaView: VTX .bp)"
 
 validate: env
