@@ -25,9 +25,9 @@ shear of a slip on a known gap), so it is the paper's for either layer model.
 What it leaves out (and what that is worth, measured against the 2D and 3D references in
 ``validation/report.md``): the fluid's shear on the layer (~1e-4 of the gap); the coupling of
 the cross-section's and the length-wise responses beyond their product, which matters where
-the layer is thick against x_c and free at its sides (fig6a's 4.6-9.2 mm layer at W = L: the
-product's midplane compliance under a uniform load is up to 11 % above a 3D elasticity solve of
-the same layer); and, with the default averaged film, the film's span-wise pressure variation.
+the layer is thick against x_c and free at its sides (fig6a's layer, up to 9.2 mm = 0.9 x_c
+thick, at W = L: the product's midplane compliance under a uniform load is up to 10.4 % above
+a 3D elasticity solve of the same layer, ``ehd3d layer-check``); and, with the default averaged film, the film's span-wise pressure variation.
 """
 from __future__ import annotations
 
@@ -162,7 +162,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
         equation over the channel's plane, :func:`ehd_reduced.layer.span_coupled`: the flow
         between the bulged side strips and the middle; p and the gap are the midplane's).
         It matters where the channel is wide against x_c and the sides bulge (W = L, free
-        sides, nu near 1/2); it costs a fixed point of film solves (about a second).
+        sides, nu near 1/2); it costs a fixed point of film solves (0.1-1.2 s).
     """
     t0 = time.perf_counter()
     gamma = v.positive("gamma", gamma)
@@ -457,8 +457,8 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
     film's flux condition then gives the slip pointwise: in the slit t = g^3 p',
     bb = -(g / 4) (12 + t) / (3 + t) (as the Winkler inverse A); at finite width the bb whose
     width-averaged conductance (side walls' deficit included) carries the unit flux,
-    -p' cond(bb) / 12 = 1 (cond increases with bb; bisection). Regularisation (shift, cap), ``accept`` and the
-    verification are :func:`ehd_reduced.inverse_a`'s, with the extended model's forward
+    -p' cond(bb) / 12 = 1 (cond increases with bb, concavely: Newton from the left end).
+    Regularisation (shift, cap), ``accept`` and the verification are :func:`ehd_reduced.inverse_a`'s, with the extended model's forward
     solve; ``tol`` (default 1e-3 of the max target) is the round trip's discretisation (the
     film between the layer's nodes), not the model's accuracy.
 
@@ -530,15 +530,6 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
     def w_at(z):
         return lay.interpolate(w_n, z)
 
-    def cond_of(z, bb):
-        """The film's width-averaged conductance at z for slip bb (arrays of one shape)."""
-        if sec is None:
-            gz = g(z)
-            return gz ** 3 * (gz + 4 * bb) / (gz + bb)
-        G = 1.0 + a_w * w_at(z)[:, None] * sec.shape(delta(z) / W)
-        return ly.width_conductance(G, np.asarray(bb, float)[:, None], sec.weights,
-                                    ly.C_SIDE_WALL / (width / gamma))[0]
-
     def raw(z):
         z = np.asarray(z, float)
         need = -12.0 / dP(z)  # the conductance that carries the unit flux
@@ -556,17 +547,17 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
         G3, G4 = G ** 3, G ** 4
         sup = 4.0 * (G3 @ om - side * G[:, -1] * G3[:, -1])
         bb = -0.25 * gmin * (1.0 - 1e-9)
+        ok = need < sup
         for _ in range(100):
             bq = bb[:, None]
             c = G3 * (G + 4 * bq) / (G + bq)
             dc = 3.0 * G4 / (G + bq) ** 2
-            f = c @ om - side * G[:, -1] * c[:, -1] - need
-            df = dc @ om - side * G[:, -1] * dc[:, -1]
-            step = -f / df
-            bb = bb + np.where(need < sup, step, 0.0)
-            if np.all(np.abs(step[need < sup]) <= 1e-13 * np.maximum(1.0, np.abs(bb[need < sup]))):
-                break
-        out = np.where(need < sup, bb, np.inf)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                step = -(c @ om - side * G[:, -1] * c[:, -1] - need) / (dc @ om - side * G[:, -1] * dc[:, -1])
+            bb = bb + np.where(ok, step, 0.0)
+            if np.all(np.abs(step[ok]) <= 1e-13 * np.maximum(1.0, np.abs(bb[ok]))):
+                break  # (a point that has not converged shows in the verifying forward solve)
+        out = np.where(ok, bb, np.inf)
         return np.where(~(need > 0), -np.inf, out)  # a rising pressure: no slip gives it
 
     def why(kind, xw):

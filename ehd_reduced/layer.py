@@ -714,7 +714,7 @@ class SpanFilm:
         self._inlet = ids[0]
         self.shape = (nx, nz)
 
-    def column_widths(self, g_edge, c_edge=None):
+    def column_widths(self, g_edge):
         """The columns' widths in the x flux, (nx, nz): the control widths less the side walls'
         strip side_wall g_e, taken from the outermost columns inwards."""
         wz = np.broadcast_to(self.wz, self.shape).copy()
@@ -758,8 +758,11 @@ def span_coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, section: CrossS
 
     The fixed point p = F(p) (F: the film on the gap that p makes) is solved by Anderson
     acceleration from ``p_start`` (the width-averaged film's pressure at the nodes):
-    each step is one set of layer solves (the layer's kept LU) and one film solve.
-    ``tol``: max |F(p) - p| relative to max |p|. Returns (p (nodes, zeta), zeta, steps, change).
+    each step is one set of layer solves (the layer's kept LU) and one film solve; an
+    extrapolated state that closes the channel is replaced by a shorter damped step from the
+    last state that did not (and the mixing restarts there). ``tol``: max |F(p) - p| relative
+    to max |p|. Returns (p (nodes, zeta), zeta, steps, first), ``first`` the first step's
+    change: how far the averaged film's pressure was from the fixed point.
     """
     from .errors import ConvergenceError
     nodes = layer.mesh.nodes
@@ -781,13 +784,26 @@ def span_coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, section: CrossS
     scale = max(1.0, float(np.abs(P).max()))
     X, R = [], []
     x = P.ravel()
+    good = None  # (state, its residual) of the last state whose film was solved
     first = None
+    change = np.inf
     for it in range(1, max_iter + 1):
-        f = F(x.reshape(P.shape)).ravel() - x
+        damping = 0.5
+        while True:
+            try:
+                f = F(x.reshape(P.shape)).ravel() - x
+                break
+            except ChannelClosedError:
+                if good is None or damping < 1e-3:
+                    raise
+                damping *= 0.5  # back to a damped step from the last good state; the mixing restarts
+                X, R = [], []
+                x = good[0] + damping * good[1]
         change = float(np.abs(f).max()) / scale
         first = change if first is None else first
         if change <= tol:
             return x.reshape(P.shape), zeta, it - 1, first
+        good = (x.copy(), f)
         X.append(x.copy())
         R.append(f)
         X, R = X[-memory - 1:], R[-memory - 1:]
@@ -799,6 +815,7 @@ def span_coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, section: CrossS
         else:
             x = x + 0.5 * f
         if not np.all(np.isfinite(x)):
-            break
+            raise ConvergenceError(f"extended layer model, film across the span: a non-finite pressure after "
+                                   f"{it} fixed-point steps (last change {change:.3g} of max p)")
     raise ConvergenceError(f"extended layer model, film across the span: the fixed point did not converge in "
                            f"{max_iter} steps (last change {change:.3g} of max p)")
