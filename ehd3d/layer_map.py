@@ -133,7 +133,8 @@ def plot(rows, path: Path):
             marks[base] = (mk, ls, f"{base[:5]} (Delta/x_c {rr[0]['beta_over_kappa']:.2f}), nu {rr[0]['nu']}")
             ax.loglog(dw, [100 * r["error_winkler"] for r in rr], mk + ls, color="C3")
             ax.loglog(dw, [100 * r["error_extended"] for r in rr], mk + ls, color="C0")
-            ax.loglog(dw, [100 * r["error_extended_span"] for r in rr], mk + ls, color="C2", mfc="none")
+            ax.loglog(dw, [np.nan if r["error_extended_span"] is None else 100 * r["error_extended_span"] for r in rr],
+                      mk + ls, color="C2", mfc="none")
         ax.set_xlabel(r"$\Delta_{max} / W$ (layer thickness over channel half-width)")
         ax.set_title(f"3D, medium level, Reynolds film, {sides} layer sides")
     models = [Line2D([], [], color=c_, label=n) for c_, n in

@@ -354,7 +354,8 @@ def layer_models_table(results, sensitivity):
              "(`gap_ext`) for the scenes and the run itself for the boundary-condition variants. Goal (issue 11): "
              "the extended model within 1 %, or within a third of Winkler's error where that is above 3 %. "
              "`span film`: the extended model with the film's Reynolds equation across the span "
-             "(`film=\"span\"`, 3D scenes with free or clamped sides; evaluated by `validate` on the same runs).", "",
+             "(`film=\"span\"`, 3D scenes with free or clamped sides; the run's own column, or evaluated by `validate` "
+             "on the same runs where an older run lacks it).", "",
              "| scene | Winkler | extended (at x) | goal met? | extended, span film (at x) | goal met? | "
              "extended solve (ms): averaged, span |", "|---|---|---|---|---|---|---|"]
 
