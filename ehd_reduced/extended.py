@@ -162,7 +162,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
         equation over the channel's plane, :func:`ehd_reduced.layer.span_coupled`: the flow
         between the bulged side strips and the middle; p and the gap are the midplane's).
         It matters where the channel is wide against x_c and the sides bulge (W = L, free
-        sides, nu near 1/2); it costs a fixed point of film solves (0.1-1.2 s).
+        sides, nu near 1/2); it costs a fixed point of film solves (0.1-0.9 s).
     """
     t0 = time.perf_counter()
     gamma = v.positive("gamma", gamma)

@@ -707,11 +707,6 @@ class SpanFilm:
         self.wx[:-1] += dx / 2
         self.wx[1:] += dx / 2
         self.dx, self.dz = dx, dz
-        ids = np.arange(nx * nz).reshape(nx, nz)
-        self._r = np.concatenate([ids[:-1].ravel(), ids[:, :-1].ravel()])
-        self._q = np.concatenate([ids[1:].ravel(), ids[:, 1:].ravel()])
-        self._inner = ids[1:-1].ravel()
-        self._inlet = ids[0]
         self.shape = (nx, nz)
 
     def column_widths(self, g_edge):
@@ -729,23 +724,31 @@ class SpanFilm:
 
     def pressure(self, c, g_edge):
         """p - p_out on the grid, (nx, nz), for the conductance c (nx, nz) and the gap at the
-        side wall g_edge (nx): the linear film with unit mean flux."""
-        from scipy.sparse.linalg import splu
+        side wall g_edge (nx): the linear film with unit mean flux. The interior unknowns,
+        ordered span-wise fastest, make a symmetric positive definite matrix of half-bandwidth
+        nz (LAPACK's banded Cholesky)."""
+        from scipy.linalg import solveh_banded
         nx, nz = self.shape
         wz = self.column_widths(g_edge)
-        kx = 0.5 * (c[:-1] * wz[:-1] + c[1:] * wz[1:]) / self.dx[:, None]
-        kz = 0.5 * (c[:, :-1] + c[:, 1:]) * self.wx[:, None] / self.dz[None, :] / self.W ** 2
-        k = np.concatenate([kx.ravel(), kz.ravel()])
-        r, q = self._r, self._q
-        n = nx * nz
-        A = sp.csr_matrix((np.concatenate([k, k, -k, -k]), (np.concatenate([r, q, r, q]), np.concatenate([r, q, q, r]))),
-                          shape=(n, n))
-        inner = self._inner
-        rhs = -np.asarray(A[inner][:, self._inlet].sum(axis=1)).ravel()  # p = 1 at the inlet, 0 at the outlet
-        p = np.zeros(n)
-        p[self._inlet] = 1.0
-        p[inner] = splu(A[inner][:, inner].tocsc()).solve(rhs)
-        p = p.reshape(nx, nz)
+        kx = 0.5 * (c[:-1] * wz[:-1] + c[1:] * wz[1:]) / self.dx[:, None]  # (nx - 1, nz): faces i | i + 1
+        kz = 0.5 * (c[:, :-1] + c[:, 1:]) * self.wx[:, None] / self.dz[None, :] / self.W ** 2  # (nx, nz - 1)
+        ni = nx - 2  # interior x rows 1 .. nx - 2; p = 1 at the inlet row, 0 at the outlet row
+        diag = kx[:-1] + kx[1:]
+        diag[:, 1:] += kz[1:-1]
+        diag[:, :-1] += kz[1:-1]
+        ab = np.zeros((nz + 1, ni * nz))
+        ab[nz] = diag.ravel()
+        z1 = np.zeros((ni, nz))
+        z1[:, 1:] = -kz[1:-1]  # (i, j - 1) -- (i, j), stored at the column of the later one
+        ab[nz - 1] = z1.ravel()
+        x1 = np.zeros((ni, nz))
+        x1[1:] = -kx[1:-1]  # (i - 1, j) -- (i, j)
+        ab[0] = x1.ravel()
+        rhs = np.zeros((ni, nz))
+        rhs[0] = kx[0]  # the inlet row's p = 1
+        p = np.zeros((nx, nz))
+        p[0] = 1.0
+        p[1:-1] = solveh_banded(ab, rhs.ravel(), check_finite=False).reshape(ni, nz)
         flux = float((kx * (p[:-1] - p[1:])).sum(1).mean()) / 12.0
         return p / flux
 
