@@ -1,7 +1,7 @@
 """``python3 -m ehd3d layer-check SCENE``: the reduced model's layer against 3D elasticity of the same layer.
 
 The scene's layer alone (its thickness Delta(x), Poisson ratio, end and side faces; no fluid)
-under a uniform pressure on its top, solved with dolfinx (Q2 hexahedra, MUMPS), in the
+under a uniform pressure on its film face, solved with dolfinx (Q2 hexahedra, MUMPS), in the
 reduced model's units (x in x_c, G = 1), beside the extended layer model of ehd_reduced
 under the same load (the plane-strain layer along x times the cross-section shape across).
 Both are reported relative to Winkler's u = Delta p / (lambda + 2G):
@@ -35,8 +35,10 @@ import numpy as np
 
 def solve_3d(delta, kappa, nu, W, ends="rollers", sides="free", nx=80, ny=4, nz=28):
     """The layer (thickness ``delta(x)``, x in [-1/kappa, 1/kappa], half-width W, all in x_c)
-    bonded at y = 0, uniform pressure 1 on its top, in 3D elasticity with G = 1: returns
-    (x, z, ratio) on the top surface's Q2 nodes, ratio = -u_y / (Delta / (lambda + 2G))."""
+    in 3D elasticity with G = 1: its flat face y = 0 under a uniform pressure 1 (the film's
+    side), its face y = Delta(x) bonded (the platform's), as in the device and in
+    ehd_reduced's layer; returns (x, z, ratio) on the loaded face's Q2 nodes,
+    ratio = u_y / (Delta / (lambda + 2G)) (relative to Winkler's compression)."""
     import ufl
     from dolfinx import fem, mesh
     from dolfinx.fem.petsc import LinearProblem
@@ -62,19 +64,21 @@ def solve_3d(delta, kappa, nu, W, ends="rollers", sides="free", nx=80, ny=4, nz=
 
     def facets(f):
         return mesh.locate_entities_boundary(msh, fdim, f)
-    bottom = facets(lambda x: np.isclose(x[1], 0.0))
+    # as in the device and in the reduced model's layer: the film's face y = 0 is flat and loaded,
+    # the face on the platform, y = Delta(x), is bonded
+    surface = facets(lambda x: np.isclose(x[1], 0.0))
     end_f = facets(lambda x: np.isclose(np.abs(x[0]), half))
     sym = facets(lambda x: np.isclose(x[2], 0.0))
     side = facets(lambda x: np.isclose(x[2], W))
-    top = facets(lambda x: np.isclose(x[1], delta(x[0]), rtol=0, atol=1e-9 * max(1.0, float(np.max(delta(x[0]))))))
-    bcs = [fem.dirichletbc(np.zeros(3), fem.locate_dofs_topological(V, fdim, bottom), V)]
+    platform = facets(lambda x: np.isclose(x[1], delta(x[0]), rtol=0, atol=1e-9 * max(1.0, float(np.max(delta(x[0]))))))
+    bcs = [fem.dirichletbc(np.zeros(3), fem.locate_dofs_topological(V, fdim, platform), V)]
     fixed = [(2, sym)]
     fixed += {"rollers": [(0, end_f)], "clamped": [(0, end_f), (1, end_f), (2, end_f)], "free": []}[ends]
     fixed += {"rollers": [(2, side)], "clamped": [(0, side), (1, side), (2, side)], "free": []}[sides]
     for comp, fs in fixed:
         Vc = V.sub(comp)
         bcs.append(fem.dirichletbc(0.0, fem.locate_dofs_topological(Vc, fdim, fs), Vc))
-    tags = mesh.meshtags(msh, fdim, np.sort(top), np.ones(len(top), dtype=np.int32))
+    tags = mesh.meshtags(msh, fdim, np.sort(surface), np.ones(len(surface), dtype=np.int32))
     ds = ufl.Measure("ds", domain=msh, subdomain_data=tags)
     n = ufl.FacetNormal(msh)
     prob = LinearProblem(ufl.inner(sig(u), eps(v)) * ufl.dx, -ufl.inner(n, v) * ds(1), bcs=bcs,
@@ -84,10 +88,12 @@ def solve_3d(delta, kappa, nu, W, ends="rollers", sides="free", nx=80, ny=4, nz=
     uy = uh.x.array[m]
     xy = Vy.tabulate_dof_coordinates()
     msh.topology.create_connectivity(fdim, 3)
-    on_top = np.unique(fem.locate_dofs_topological(Vy, fdim, top))
-    # the thickness at a node is the mesh's (trilinear geometry: linear between the x vertices)
-    ratio = -uy[on_top] / (xy[on_top, 1] / (lam + 2 * G))
-    return np.round(xy[on_top, 0], 12) + 0.0, np.round(xy[on_top, 2], 12) + 0.0, ratio
+    on = np.unique(fem.locate_dofs_topological(Vy, fdim, surface))
+    # the thickness above a node is the mesh's (trilinear geometry: linear between the x vertices)
+    xv = np.linspace(-half, half, nx + 1)
+    d = np.interp(xy[on, 0], xv, delta(xv))
+    ratio = uy[on] / (d / (lam + 2 * G))  # the pressure pushes the surface into the layer: u_y > 0
+    return np.round(xy[on, 0], 12) + 0.0, np.round(xy[on, 2], 12) + 0.0, ratio
 
 
 def reduced(delta, kappa, nu, W, ends, sides, x, z):

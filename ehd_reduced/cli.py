@@ -11,13 +11,14 @@ Commands
     The case's layer designed for its target with the extended layer model
     (:func:`ehd_reduced.extended.inverse_b_extended`), from the system's starting
     thickness; the summary adds the model's settings and the design's error.
-``predict --case NAME [--system ...] [--layer-model winkler|extended] [--width W|inf] [--sides ...] [--ends ...] [--film averaged|span] [--nu F] [--json] [-o FILE]``
+``predict --case NAME [--system ...] [--layer-model winkler|extended] [--width W|inf] [--sides ...] [--ends ...] [--film averaged|span] [--layer-3d] [--nu F] [--json] [-o FILE]``
     The midplane gap of the case's paper design (the Winkler inverse-B layer) under
     the chosen layer model: keys x, gap, solve_time_s, layer_model and its settings.
     ``--width`` is W / L (the channel's half-width over L; inf: the 2D slit, the
     default), ``--sides`` the layer's side faces (ignored for inf), ``--ends`` its end
     faces (rollers by default, as in the scenes), ``--film`` the film at finite width
     (averaged across the span, the default, or span: its Reynolds equation over (x, z)),
+    ``--layer-3d`` the layer as one 3D body (with the span film),
     ``--nu`` overrides the system's.
 ``solve --xi EXPR --b EXPR --phi0 F --p0-bar F [--gamma F] [--kappa F] [--n N] [--method M] [--json] [-o FILE]``
     The forward problem for a layer profile xi(x) and slip b/H(x) given as
@@ -250,6 +251,10 @@ def _layer_settings(args, system):
     out = dict(nu=nu, ends=args.ends, width=args.width, sides=args.sides if math.isfinite(args.width) else None)
     if math.isfinite(args.width):
         out["film"] = args.film
+        if args.layer_3d:
+            out["film"], out["layer_3d"] = "span", True
+    elif args.layer_3d:
+        raise _CliError("--layer-3d needs a finite --width (the 2D slit's layer is the plane-strain one already)")
     return out
 
 
@@ -285,7 +290,8 @@ def _cmd_predict(args) -> int:
     d = dict(case=res.name, system=args.system, layer_model=args.layer_model, settings=_json_settings(settings),
              x=r.x, gap=r.gap, p=r.p, solve_time_s=wall, pressure_drop=r.pressure_drop,
              beta=res.beta, phi0=kw["phi0"], p0_bar=res.p0_bar, message=r.message)
-    w = "inf (2D slit)" if not math.isfinite(args.width) else f"{args.width:g}, {args.sides} sides, film {args.film}"
+    w = "inf (2D slit)" if not math.isfinite(args.width) else \
+        f"{args.width:g}, {args.sides} sides, film {settings.get('film')}" + (", 3D layer" if args.layer_3d else "")
     lines = [f"case {res.name} (system {args.system}), its paper design under the {args.layer_model} layer",
              f"  nu = {settings['nu']:g}" + (f", ends {args.ends}, W / L = {w}" if args.layer_model == "extended" else ""),
              _extremes("midplane gap", r.x, r.gap),
@@ -414,6 +420,9 @@ def _layer_options(p):
                    help="the layer's side faces at finite width (default free; ignored for --width inf)")
     p.add_argument("--ends", choices=("rollers", "free", "clamped"), default="rollers",
                    help="the layer's end faces (default rollers, as in the scenes)")
+    p.add_argument("--layer-3d", action="store_true",
+                   help="at finite width: the layer as one 3D elastic body (Q2, 40 x 2 x 14 cells) with the span film, "
+                        "instead of the product of its plane responses (a thick layer with free sides; a few seconds)")
     p.add_argument("--film", choices=("averaged", "span"), default="averaged",
                    help="at finite width: averaged (default; p uniform across the span) or span (the film's "
                         "Reynolds equation over (x, z): wide channels with bulging free sides; about a second)")

@@ -121,6 +121,36 @@ def cautions(beta, kappa, nu, width, sides, film):
     return out
 
 
+_LAYERS_3D: dict = {}
+
+
+def _check_layer_3d(layer_3d, width):
+    """None (off) or the 3D layer's (nx, ny, nz)."""
+    if layer_3d is None or layer_3d is False:
+        return None
+    if not math.isfinite(float(width)):
+        raise ValueError("layer_3d needs a finite width (W / L): the 2D slit's layer is the plane-strain one already")
+    m = (40, 2, 14) if layer_3d is True else tuple(layer_3d)
+    if len(m) != 3 or not all(isinstance(n, (int, np.integer)) and 1 <= n <= 400 for n in m):
+        raise ValueError(f"layer_3d must be True or three cell counts (nx, ny, nz) in [1, 400]; got {layer_3d!r}")
+    return tuple(int(n) for n in m)
+
+
+def _layer_3d(delta, kappa, nu, W, ends, sides, mesh):
+    """The 3D layer (its factorisation), reused while the same layer is solved again."""
+    from . import layer3d
+    xs = np.linspace(-1.0 / kappa, 1.0 / kappa, 2 * mesh[0] + 1)
+    key = (kappa, nu, W, ends, sides, mesh, np.asarray(delta(xs), float).tobytes())
+    lay = _LAYERS_3D.get(key)
+    if lay is None:
+        lay = layer3d.Layer3D(delta, kappa=kappa, nu=nu, W=W, ends=ends, sides=sides, nx=mesh[0], ny=mesh[1],
+                              nz=mesh[2])
+        if len(_LAYERS_3D) >= 2:
+            _LAYERS_3D.pop(next(iter(_LAYERS_3D)))
+        _LAYERS_3D[key] = lay
+    return lay
+
+
 def check_film(film):
     if film not in FILMS:
         raise ValueError(f"film must be one of {', '.join(map(repr, FILMS))}; got {film!r}")
@@ -144,7 +174,7 @@ def check_layer_args(nu, ends, width, sides):
 
 def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu, ends="rollers",
                    width=math.inf, sides="free", x=None, interp="pchip", degree=None, h_max=None,
-                   end_fraction=None, estimate=True, film="averaged") -> ExtendedResult:
+                   end_fraction=None, estimate=True, film="averaged", layer_3d=None) -> ExtendedResult:
     """The forward problem with the extended layer (module docstring).
 
     Parameters as :func:`ehd_reduced.solve`, and
@@ -163,6 +193,11 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
         between the bulged side strips and the middle; p and the gap are the midplane's).
         It matters where the channel is wide against x_c and the sides bulge (W = L, free
         sides, nu near 1/2); it costs a fixed point of film solves (0.1-0.9 s).
+    layer_3d : at finite width, True or (nx, ny, nz): the layer solved as one 3D elastic body
+        (:mod:`ehd_reduced.layer3d`, Q2 hexahedra, default 40 x 2 x 14 cells) instead of the
+        product of its plane responses, with the film across the span (film="span" is implied):
+        for a layer thick against x_c, free at its sides, where the product misses by percents
+        (a few seconds: the layer's banded Cholesky, then a fixed point of film solves).
     """
     t0 = time.perf_counter()
     gamma = v.positive("gamma", gamma)
@@ -172,6 +207,9 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     p0_bar = v.finite("p0_bar", p0_bar)
     nu, ends, width, sides = check_layer_args(nu, ends, width, sides)
     film = check_film(film)
+    mesh3d = _check_layer_3d(layer_3d, width)
+    if mesh3d is not None:
+        film = "span"
     dq, dh, de = default_mesh(ends)
     degree = dq if degree is None else degree
     h_max = dh if h_max is None else v.in_range("h_max", h_max, 1e-4, 1.0)
@@ -198,7 +236,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
                          f"wide channel, side walls corrected); got {width!r} (W = {width / gamma:.3g} H)")
     W = width / kappa  # the half-width in units of x_c
 
-    def run(q, hm, ef):
+    def run(q, hm, ef, m3=None):
         lay = _layer(delta, kappa, nu, ends, q, hm, ef)
         nodes = lay.mesh.nodes
         from .forward import solve as winkler
@@ -212,20 +250,28 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
             kw = dict(section=_Flat(), delta=lambda z: 0 * np.asarray(z, float), width_over_H=width / gamma)
         sol = ly.coupled(lay, bb_c, a_w=a * kappa / beta, p0_bar=p0_bar, p_guess=guess, **kw)
         p_n, w_n, steps = sol.p, sol.w, None
+        if m3 is not None:
+            from . import layer3d
+            L3 = _layer_3d(delta, kappa, nu, W, ends, sides, m3)
+            P, steps = layer3d.coupled(L3, bb_c, a_w=a * kappa / beta, p0_bar=p0_bar, width_over_H=width / gamma,
+                                       p_start=lay.interpolate(sol.p, L3.x))
+            return (L3, functools.partial(ly.p2_interpolate, L3.edges)), (sol, P[:, 0], L3.response(P)[:, 0], steps), kw
         if span:
             P, _, steps, _ = ly.span_coupled(lay, bb_c, a_w=a * kappa / beta, p0_bar=p0_bar, W=W, p_start=sol.p,
                                              **kw)
             p_n = P[:, 0]
             w_n = lay.solve(p_n)
-        return lay, (sol, p_n, w_n, steps), kw
+        return (lay, lay.interpolate), (sol, p_n, w_n, steps), kw
 
-    span = film == "span" and finite and sides != "rollers"
-    lay, (sol, p_nodes, w_nodes, span_steps), kw = run(degree, h_max, end_fraction)
+    span = film == "span" and finite and (sides != "rollers" or mesh3d is not None)
+    (lay, interp), (sol, p_nodes, w_nodes, span_steps), kw = run(degree, h_max, end_fraction, mesh3d)
     sec = kw.get("section")
-    p_at = functools.partial(lay.interpolate, p_nodes)
-    w_at = functools.partial(lay.interpolate, w_nodes)
+    p_at = functools.partial(interp, p_nodes)
+    w_at = functools.partial(interp, w_nodes)
 
     def mid(z):
+        if mesh3d is not None:
+            return 1.0  # the 3D layer's midplane displacement is its own, the section's effect in it
         return 1.0 if sec is None else sec.mid_shape(kw["delta"](z))
 
     def gap_fn(z):
@@ -248,8 +294,9 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     shear = model.bottom_shear(g, BB) * q_mid
     est = np.finfo(float).eps * max(1.0, float(np.abs(p).max()))
     if estimate:
-        lay2, sol2, _ = run(max(2, degree - 2), min(1.0, 2 * h_max), min(1.0, 2 * end_fraction))
-        est = max(est, float(np.abs(lay2.interpolate(sol2[1], xg) - p).max()))
+        m3c = None if mesh3d is None else (max(4, mesh3d[0] // 2), mesh3d[1], max(4, mesh3d[2] // 2))
+        (_, interp2), sol2, _ = run(max(2, degree - 2), min(1.0, 2 * h_max), min(1.0, 2 * end_fraction), m3c)
+        est = max(est, float(np.abs(interp2(sol2[1], xg) - p).max()))
     arrays = dict(x=xg.copy(), p=p, dpdx=dpdx, h=-(g - 1.0) / a, gap=g, shear_bottom=shear, xi=xi_c(xg), b_over_H=BB)
     for name, arr in arrays.items():
         if not np.all(np.isfinite(arr)):
@@ -257,14 +304,19 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
             raise ConvergenceError(f"extended layer model produced a non-finite {name} at x = {xg[i]:.6g}")
         arr.setflags(write=False)
     settings = dict(layer="extended", nu=nu, ends=ends, width=width, sides=sides if finite else None, beta=beta,
-                    degree=degree, h_max=h_max, end_fraction=end_fraction, layer_nodes=len(lay.mesh.nodes),
+                    degree=degree, h_max=h_max, end_fraction=end_fraction,
+                    layer_nodes=len(lay.x) if mesh3d is not None else len(lay.mesh.nodes),
+                    layer_3d=None if mesh3d is None else dict(cells=list(mesh3d), dofs=lay.dofs, build_s=lay.build_s,
+                                                              factor_s=lay.factor_s),
                     section_ratios=None if sec is None or isinstance(sec, _Flat) else len(sec.r),
                     film=("span" if span else "averaged") if finite else None,
-                    span_steps=span_steps, cautions=cautions(beta, kappa, nu, width, sides, film))
+                    span_steps=span_steps,
+                    cautions=[] if mesh3d is not None else cautions(beta, kappa, nu, width, sides, film))
     return ExtendedResult(**arrays, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, method="extended-layer",
                           message=f"Newton converged in {sol.newton_iterations} iterations (residual {sol.residual:.2g})"
-                          + (f"; the film across the span in {span_steps} fixed-point steps" if span else ""),
-                          n_nodes=len(lay.mesh.nodes), newton_iterations=sol.newton_iterations, error_estimate=est,
+                          + (f"; the film across the span in {span_steps} fixed-point steps" if span else "")
+                          + ("" if mesh3d is None else f" on the 3D layer ({lay.dofs} dofs)"),
+                          n_nodes=settings["layer_nodes"], newton_iterations=sol.newton_iterations, error_estimate=est,
                           wall_time_s=time.perf_counter() - t0, pressure_at=p_at, xi_at=xi_c, b_over_H_at=bb_c,
                           layer_model=settings, gap_fn=gap_fn)
 
@@ -287,7 +339,8 @@ class _Flat:
 
 def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf,
                        sides="free", x=None, xi_floor=1e-3, regularize=True, accept=(), tol=1e-2, max_iter=30,
-                       interp="pchip", degree=None, h_max=None, end_fraction=None, smooth=0.1, film="averaged"):
+                       interp="pchip", degree=None, h_max=None, end_fraction=None, smooth=0.1, film="averaged",
+                       layer_3d=None):
     """Inverse problem B with the extended layer: the profile xi (with beta, phi0, p0_bar) whose
     extended-model midplane gap meets the target.
 
@@ -346,7 +399,7 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
         return b, th / b, solve_extended(th / b, d0.b_over_H_at, gamma=gamma, kappa=kappa, phi0=per_beta * b,
                                          p0_bar=d0.p0_bar, beta=b, nu=nu, ends=ends, width=width, sides=sides, x=xg,
                                          interp=interp, degree=degree, h_max=h_max, end_fraction=end_fraction,
-                                         estimate=False, film=film)
+                                         estimate=False, film=film, layer_3d=layer_3d)
     if math.isfinite(width) and sides != "rollers":
         # start nearer: a narrow section deflects s(0; Delta / W) times the plane-strain value
         W = width  # Delta / L over W / L

@@ -254,7 +254,7 @@ def _default_grid(lo, hi):
     return xg
 
 
-_LAYER_KEYS = ("nu", "beta", "ends", "width", "sides", "degree", "h_max", "end_fraction", "estimate", "film")
+_LAYER_KEYS = ("nu", "beta", "ends", "width", "sides", "degree", "h_max", "end_fraction", "estimate", "film", "layer_3d")
 
 
 def _solve_layer_model(layer, xi, b_over_H, *, method, rtol, options, **kw):

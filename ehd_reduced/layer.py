@@ -767,7 +767,6 @@ def span_coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, section: CrossS
     to max |p|. Returns (p (nodes, zeta), zeta, steps, first), ``first`` the first step's
     change: how far the averaged film's pressure was from the fixed point.
     """
-    from .errors import ConvergenceError
     nodes = layer.mesh.nodes
     half = section.z >= -1e-12
     zeta = section.z[half]
@@ -783,10 +782,21 @@ def span_coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, section: CrossS
         c = g * g * g * (g + 4 * BB) / (g + BB)
         return p0_bar + film.pressure(c, g[:, -1])
 
-    P = np.repeat(np.asarray(p_start, float)[:, None], len(zeta), 1)
-    scale = max(1.0, float(np.abs(P).max()))
+    P0 = np.repeat(np.asarray(p_start, float)[:, None], len(zeta), 1)
+    P, steps, first = anderson(F, P0, tol=tol, max_iter=max_iter, memory=memory,
+                               what="extended layer model, film across the span")
+    return P, zeta, steps, first
+
+
+def anderson(F, P0, *, tol=1e-6, max_iter=60, memory=6, what="fixed point"):
+    """The fixed point P = F(P) by Anderson mixing (Walker & Ni 2011, the "type II" form, mixing
+    0.5, ``memory`` steps) from P0; a state whose F raises ChannelClosedError is replaced by a
+    shorter damped step from the last state that did not (the mixing restarts there). ``tol``:
+    max |F(P) - P| relative to max(1, max |P0|). Returns (P, steps, first change)."""
+    from .errors import ConvergenceError
+    scale = max(1.0, float(np.abs(P0).max()))
     X, R = [], []
-    x = P.ravel()
+    x = np.asarray(P0, float).ravel().copy()
     good = None  # (state, its residual) of the last state whose film was solved
     first = None
     change = np.inf
@@ -794,23 +804,23 @@ def span_coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, section: CrossS
         damping = 0.5
         while True:
             try:
-                f = F(x.reshape(P.shape)).ravel() - x
+                f = F(x.reshape(P0.shape)).ravel() - x
                 break
             except ChannelClosedError:
                 if good is None or damping < 1e-3:
                     raise
-                damping *= 0.5  # back to a damped step from the last good state; the mixing restarts
+                damping *= 0.5
                 X, R = [], []
                 x = good[0] + damping * good[1]
         change = float(np.abs(f).max()) / scale
         first = change if first is None else first
         if change <= tol:
-            return x.reshape(P.shape), zeta, it - 1, first
+            return x.reshape(P0.shape), it - 1, first
         good = (x.copy(), f)
         X.append(x.copy())
         R.append(f)
         X, R = X[-memory - 1:], R[-memory - 1:]
-        if len(R) > 1:  # Anderson mixing over the last steps (Walker & Ni 2011, the "type II" form)
+        if len(R) > 1:
             dR = np.array([R[i + 1] - R[i] for i in range(len(R) - 1)]).T
             dX = np.array([X[i + 1] - X[i] for i in range(len(X) - 1)]).T
             gam = np.linalg.lstsq(dR, f, rcond=None)[0]
@@ -818,7 +828,7 @@ def span_coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, section: CrossS
         else:
             x = x + 0.5 * f
         if not np.all(np.isfinite(x)):
-            raise ConvergenceError(f"extended layer model, film across the span: a non-finite pressure after "
-                                   f"{it} fixed-point steps (last change {change:.3g} of max p)")
-    raise ConvergenceError(f"extended layer model, film across the span: the fixed point did not converge in "
-                           f"{max_iter} steps (last change {change:.3g} of max p)")
+            raise ConvergenceError(f"{what}: a non-finite pressure after {it} fixed-point steps "
+                                   f"(last change {change:.3g} of max p)")
+    raise ConvergenceError(f"{what}: the fixed point did not converge in {max_iter} steps "
+                           f"(last change {change:.3g} of max p)")

@@ -61,6 +61,20 @@ def test_predict_film_span_is_the_library_span_film():
     assert bad.returncode == 2 and "--film" in bad.stderr
 
 
+def test_predict_layer_3d_is_the_library_3d_layer():
+    r = run_cli("predict", "--case", "fig6a", "--system", "table2", "--width", "1", "--layer-model", "extended",
+                "--layer-3d", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["settings"]["layer_3d"] is True and d["settings"]["film"] == "span" and "3D layer" in d["message"]
+    c = cases.run("fig6a", "table2")
+    lib = solve_extended(c.xi_at, c.b_over_H_at, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar,
+                         beta=c.beta, nu=0.49, width=1.0, sides="free", x=c.x, layer_3d=True)
+    np.testing.assert_allclose(d["gap"], lib.gap, rtol=1e-12)
+    bad = run_cli("predict", "--case", "fig6a", "--layer-model", "extended", "--layer-3d")
+    assert bad.returncode == 1 and "--layer-3d needs a finite --width" in bad.stderr  # as the CLI's other option conflicts
+
+
 def test_predict_width_inf_is_the_slit_and_nu_overrides():
     r = run_cli("predict", "--case", "fig3b", "--layer-model", "extended", "--width", "inf", "--nu", "0.3",
                 "--sides", "clamped", "--json")

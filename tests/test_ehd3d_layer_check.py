@@ -21,6 +21,25 @@ def test_uniform_layer_on_rollers_is_winkler_exactly():
 
 
 @pytest.mark.dolfinx
+def test_profiled_layer_on_side_rollers_is_the_plane_strain_layer():
+    """fig6a's profiled layer (Delta up to 0.92 x_c, thinning 20-fold) on side rollers is in plane
+    strain: the 3D solve (its film face flat and loaded, its platform face profiled and bonded, as in
+    the device) is ehd_reduced's plane-strain layer, whose thickness changes make a real x effect
+    (up to 8.6 % above Winkler): within 0.3 % away from the roller ends at 40 x 2 cells (0.09 % at
+    80 x 4). (With the faces swapped, loaded on the profiled face, they differ by 7.5 %.)"""
+    pytest.importorskip("dolfinx")
+    from ehd_reduced import cases
+    from ehd3d.layer_check import reduced, solve_3d
+    c = cases.run("fig6a", "table2")
+    delta = lambda x: (c.beta / c.kappa) * c.xi_at(np.asarray(x, float))  # noqa: E731
+    x, z, r3 = solve_3d(delta, c.kappa, 0.49, 5.0, "rollers", "rollers", nx=40, ny=2, nz=1)
+    rr = reduced(delta, c.kappa, 0.49, 5.0, "rollers", "rollers", x, z)
+    inner = np.isclose(z, 0.0) & (np.abs(x) < 4.5)
+    assert r3[inner].max() > 1.05
+    assert np.abs(rr[inner] / r3[inner] - 1).max() < 0.003
+
+
+@pytest.mark.dolfinx
 def test_uniform_layer_with_free_sides_is_the_reduced_cross_section():
     """Uniform thickness with free sides and rollers at the ends: the 3D surface is the plane-strain
     cross-section's shape at every x (an independent FE: ehd_reduced's section, P2 x degree 8 in

@@ -1,0 +1,184 @@
+"""The layer in 3D: linear elasticity of the whole layer (its length, thickness and width at once),
+for finite channel widths where the product of its two plane responses does not hold.
+
+The extended layer at finite width (:mod:`ehd_reduced.layer`) moves its surface by w(x) s(z): the
+plane-strain layer along x times the cross-section's shape across. That is exact for a layer of
+uniform thickness and for an infinitely wide one; where a nearly incompressible layer, free at its
+sides, changes thickness within x_c, the two responses couple (``ehd3d layer-check``: up to 9.5 %
+of the compliance on fig6a's layer). Here the layer is solved as one body:
+
+* domain x in [-1/kappa, 1/kappa] (units of x_c), 0 <= y <= Delta(x), 0 <= z <= W (the half-width,
+  symmetric about z = 0): the film's face y = 0 is flat and loaded by the film pressure p(x, z),
+  the face on the platform, y = Delta(x), is bonded; ends x = +-1/kappa on rollers, free or
+  clamped; side faces z = W free, clamped or on rollers; u_z = 0 on z = 0;
+* isoparametric Q2 hexahedra (27 nodes) on the mapped grid x uniform, y = Delta(x) eta, z = W
+  sin(pi zeta / 2) (graded to the side face, where a free side bulges), 27-point Gauss; assembled
+  with numpy, the free dofs ordered x-major so that the matrix is banded (half-bandwidth two
+  x-layers of nodes), factorised once with LAPACK's banded Cholesky (the matrix is SPD);
+* units as :class:`ehd_reduced.layer.Layer`: G = 1 and the surface displacement reported as
+  w = (lambda + 2G) u_y, so that Winkler's layer would give w = Delta p.
+
+:func:`coupled` solves the film across the span (:class:`ehd_reduced.layer.SpanFilm`) on it: the
+fixed point p = F(p), each step one back-substitution of the layer and one film solve, by the
+Anderson mixing of :func:`ehd_reduced.layer.anderson`.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import ChannelClosedError
+
+ENDS = ("rollers", "free", "clamped")
+SIDES = ("free", "clamped", "rollers")
+_G1, _W1 = np.polynomial.legendre.leggauss(3)
+
+
+def _l2(t):
+    return np.stack([0.5 * t * (t - 1), 1 - t * t, 0.5 * t * (t + 1)], -1)
+
+
+def _dl2(t):
+    return np.stack([t - 0.5, -2 * t, t + 0.5], -1)
+
+
+class Layer3D:
+    """The layer as one 3D elastic body (module docstring): ``response(P)`` is the surface
+    displacement w (nodes x, z) under the pressure P at the loaded face's nodes (``x``, ``z``).
+
+    Parameters: ``delta`` thickness callable (x_c units), ``kappa``, ``nu`` in [0, 0.5), ``W``
+    the half-width (x_c units), ``ends``, ``sides``; ``nx``, ``ny``, ``nz`` the Q2 cells along the
+    length, through the thickness and across the half-width.
+    """
+
+    def __init__(self, delta, *, kappa, nu, W, ends="rollers", sides="free", nx=40, ny=2, nz=14):
+        if ends not in ENDS:
+            raise ValueError(f"ends must be one of {', '.join(map(repr, ENDS))}; got {ends!r}")
+        if sides not in SIDES:
+            raise ValueError(f"sides must be one of {', '.join(map(repr, SIDES))}; got {sides!r}")
+        if not (isinstance(nu, (int, float)) and 0.0 <= nu < 0.5):
+            raise ValueError(f"nu must lie in [0, 0.5) for the 3D layer (its displacement form); got {nu!r}")
+        for name, n in (("nx", nx), ("ny", ny), ("nz", nz)):
+            if not (isinstance(n, int) and 1 <= n <= 400):
+                raise ValueError(f"{name} (3D layer cells) must be an integer in [1, 400]; got {n!r}")
+        if not (W > 0 and math.isfinite(W)):
+            raise ValueError(f"W (the half-width over x_c) must be finite and > 0; got {W!r}")
+        t0 = time.perf_counter()
+        half = 1.0 / kappa
+        G, lam = 1.0, 2.0 * nu / (1.0 - 2.0 * nu)
+        self.M = lam + 2 * G
+        xs = np.linspace(-half, half, 2 * nx + 1)
+        es = np.linspace(0.0, 1.0, 2 * ny + 1)
+        zs = W * np.sin(0.5 * np.pi * np.linspace(0.0, 1.0, 2 * nz + 1))
+        zs[-1] = W
+        d = np.asarray(delta(xs), float)
+        if not np.all(np.isfinite(d)) or d.min() <= 0:
+            raise ValueError("the layer thickness must be finite and > 0 on the 3D layer's x nodes")
+        self.x, self.z, self.W = xs, zs, float(W)
+        self.edges = xs[::2]
+        NX, NY, NZ = len(xs), len(es), len(zs)
+        gid = np.arange(NX * NY * NZ).reshape(NX, NY, NZ)
+        X = np.stack(np.meshgrid(xs, es, zs, indexing="ij"), -1)
+        X[..., 1] = X[..., 1] * d[:, None, None]
+        ei, ej, ek = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"))
+        loc = np.array([(a, b, c) for a in range(3) for b in range(3) for c in range(3)])
+        conn = gid[2 * ei[:, None] + loc[None, :, 0], 2 * ej[:, None] + loc[None, :, 1], 2 * ek[:, None] + loc[None, :, 2]]
+        L, dL = _l2(_G1), _dl2(_G1)
+        wg = _W1[loc[:, 0]] * _W1[loc[:, 1]] * _W1[loc[:, 2]]  # the 27 Gauss points in the same layout
+        dN = np.stack([dL[loc[:, 0]][:, loc[:, 0]] * L[loc[:, 1]][:, loc[:, 1]] * L[loc[:, 2]][:, loc[:, 2]],
+                       L[loc[:, 0]][:, loc[:, 0]] * dL[loc[:, 1]][:, loc[:, 1]] * L[loc[:, 2]][:, loc[:, 2]],
+                       L[loc[:, 0]][:, loc[:, 0]] * L[loc[:, 1]][:, loc[:, 1]] * dL[loc[:, 2]][:, loc[:, 2]]], -1)
+        Xe = X.reshape(-1, 3)[conn]  # (cells, 27, 3)
+        J = np.einsum("ena,gnb->egab", Xe, dN)
+        det = np.linalg.det(J)
+        if det.min() <= 0:
+            raise ValueError("the 3D layer's mesh is inverted somewhere (a thickness that changes too fast for nx)")
+        dNx = np.einsum("gnb,egba->egna", dN, np.linalg.inv(J))
+        wd = det * wg[None, :]
+        # K_e[a i, b j] = int lam N_a,i N_b,j + G (N_a,j N_b,i + N_a,k N_b,k delta_ij)
+        A1 = np.einsum("eg,egai,egbj->eaibj", wd, dNx, dNx)
+        Ke = lam * A1 + G * np.transpose(A1, (0, 1, 4, 3, 2))
+        Ke += G * np.einsum("eg,egak,egbk->eab", wd, dNx, dNx)[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]
+        ne, n = len(conn), 3 * NX * NY * NZ
+        dof = (3 * conn[:, :, None] + np.arange(3)[None, None, :]).reshape(ne, 81)
+        K = sp.csr_matrix((Ke.reshape(ne, 81, 81).ravel(), (np.repeat(dof, 81, 1).ravel(), np.tile(dof, (1, 81)).ravel())),
+                          shape=(n, n))
+        # the loaded face y = 0: consistent load of a nodal pressure (Q2 on the face), traction -p n
+        face = ej == 0
+        fl = loc[:, 1] == 0
+        g2 = np.array([(a, c) for a in range(3) for c in range(3)])
+        w2 = _W1[g2[:, 0]] * _W1[g2[:, 1]]
+        Lf = L[g2[:, 0]][:, loc[fl][:, 0]] * L[g2[:, 1]][:, loc[fl][:, 2]]
+        d1 = dL[g2[:, 0]][:, loc[fl][:, 0]] * L[g2[:, 1]][:, loc[fl][:, 2]]
+        d2 = L[g2[:, 0]][:, loc[fl][:, 0]] * dL[g2[:, 1]][:, loc[fl][:, 2]]
+        Xf = Xe[face][:, fl]
+        nA = np.cross(np.einsum("ena,gn->ega", Xf, d1), np.einsum("ena,gn->ega", Xf, d2))
+        nA *= -np.sign(nA[..., 1:2])  # outward: -y
+        Be = -np.einsum("ga,gb,egc,g->eacb", Lf, Lf, nA, w2)
+        surf = np.arange(NX * NZ).reshape(NX, NZ)
+        fn = conn[face][:, fl]
+        fpos = surf[2 * ei[face][:, None] + loc[fl][None, :, 0], 2 * ek[face][:, None] + loc[fl][None, :, 2]]
+        rows = np.broadcast_to((3 * fn[:, :, None, None] + np.arange(3)[None, None, :, None]), Be.shape)
+        cols = np.broadcast_to(fpos[:, None, None, :], Be.shape)
+        B = sp.csr_matrix((Be.ravel(), (rows.ravel(), cols.ravel())), shape=(n, NX * NZ))
+        fixed = np.zeros(n, bool)
+        fixed[(3 * gid[:, -1, :].ravel()[:, None] + np.arange(3)).ravel()] = True  # bonded to the platform
+        endn = gid[[0, -1], :, :].ravel()
+        comps = {"rollers": (0,), "clamped": (0, 1, 2), "free": ()}
+        for c in comps[ends]:
+            fixed[3 * endn + c] = True
+        fixed[3 * gid[:, :, 0].ravel() + 2] = True  # symmetry z = 0
+        siden = gid[:, :, -1].ravel()
+        for c in {"rollers": (2,), "clamped": (0, 1, 2), "free": ()}[sides]:
+            fixed[3 * siden + c] = True
+        free = np.flatnonzero(~fixed)
+        Kf = K[free][:, free].tocoo()
+        up = Kf.col >= Kf.row
+        bw = int((Kf.col[up] - Kf.row[up]).max())
+        ab = np.zeros((bw + 1, len(free)))
+        ab[bw + Kf.row[up] - Kf.col[up], Kf.col[up]] = Kf.data[up]
+        from scipy.linalg import cholesky_banded
+        t1 = time.perf_counter()
+        self._cb = cholesky_banded(ab, check_finite=False)
+        self.factor_s = time.perf_counter() - t1
+        self._B = B[free].tocsc()
+        pos = -np.ones(n, int)
+        pos[free] = np.arange(len(free))
+        self._uy = pos[3 * gid[:, 0, :].ravel() + 1]  # u_y of the loaded face's nodes (-1: fixed)
+        self.shape = (NX, NZ)
+        self.dofs, self.bandwidth = len(free), bw
+        self.build_s = time.perf_counter() - t0
+
+    def response(self, P):
+        """w = (lambda + 2G) u_y on the loaded face's nodes, (len(x), len(z)), under the pressure P
+        there (same shape): Winkler's layer would give Delta p."""
+        from scipy.linalg import cho_solve_banded
+        U = cho_solve_banded((self._cb, False), self._B @ np.asarray(P, float).ravel(), check_finite=False)
+        w = np.zeros(self._uy.shape)
+        ok = self._uy >= 0
+        w[ok] = U[self._uy[ok]]
+        return self.M * w.reshape(self.shape)
+
+
+def coupled(layer: Layer3D, bb, *, a_w: float, p0_bar: float, width_over_H: float, p_start, tol=1e-6, max_iter=60):
+    """The film across the span on the 3D layer: p = F(p), F the film (:class:`SpanFilm`, on the
+    layer's face nodes, side walls' deficit included) on the gap 1 + a_w w(p). ``p_start`` the
+    start at the x nodes (the width-averaged film's pressure). Returns (P (x, z), steps)."""
+    from . import layer as ly
+    film = ly.SpanFilm(layer.x, layer.z / layer.W, layer.W, side_wall=ly.C_SIDE_WALL / float(width_over_H))
+    BB = np.broadcast_to(np.asarray(bb(layer.x), float) if callable(bb) else float(bb), layer.x.shape)[:, None]
+
+    def F(P):
+        g = 1.0 + a_w * layer.response(P)
+        if not np.all(g > 0):
+            i, _ = np.unravel_index(np.argmin(g), g.shape)
+            raise ChannelClosedError(float(layer.x[i]), "extended layer model, 3D layer")
+        c = g * g * g * (g + 4 * BB) / (g + BB)
+        return p0_bar + film.pressure(c, g[:, -1])
+
+    P0 = np.repeat(np.asarray(p_start, float)[:, None], layer.shape[1], 1)
+    P, steps, _ = ly.anderson(F, P0, tol=tol, max_iter=max_iter, what="extended layer model, film on the 3D layer")
+    return P, steps
