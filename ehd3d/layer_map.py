@@ -14,7 +14,8 @@ Winkler layer and the extended layer (ehd_reduced.extended) with them:
 
 Each point's error is max |gap - reference| / max reference gap on the midplane, for the
 Winkler layer, the extended layer with the width-averaged film (the default) and, in 3D, with
-the film across the span (``film="span"``, evaluated here on the same runs). Writes
+the film across the span (``film="span"``) and with the layer as one 3D body and the span film
+(``layer_3d=True``), both evaluated here on the same runs. Writes
 OUT/map.csv, OUT/map.png (the map) and OUT/runs/ (the reference runs; ``--reuse`` keeps
 converged ones). About 5 minutes on 2 cores.
 """
@@ -80,7 +81,7 @@ def _errors(run_dir: Path):
 def build(work: Path, ranks: int, reuse: bool):
     from geo.scene import load
 
-    from .validate import launch, span_film
+    from .validate import launch, layer_3d_film, span_film
     rows = []
     for name, path, level, extra, ov in points(work):
         info = launch(path, level, work / "runs" / name, ranks, extra, tag="layer-map", reuse=reuse)
@@ -93,6 +94,11 @@ def build(work: Path, ranks: int, reuse: bool):
         if sp is not None:
             ref = np.array([float(r["gap_3d"]) for r in csv.DictReader(open(work / "runs" / name / "gap_midplane.csv"))])
             span_err, span_ms = float(np.abs(sp[1] - ref).max() / np.abs(ref).max()), 1e3 * sp[2]
+        l3 = layer_3d_film(path, work / "runs" / name, info)
+        err3 = ms3 = None
+        if l3 is not None:
+            ref = np.array([float(r["gap_3d"]) for r in csv.DictReader(open(work / "runs" / name / "gap_midplane.csv"))])
+            err3, ms3 = float(np.abs(l3[1] - ref).max() / np.abs(ref).max()), 1e3 * l3[2]
         d = scene.design()
         nu = ov.get("nu", scene.system.nu)
         rows.append(dict(point=name, dimension=scene.dimension, level=level, nu=nu,
@@ -100,8 +106,9 @@ def build(work: Path, ranks: int, reuse: bool):
                          sides=ov.get("sides", "") if scene.dimension == 3 else "",
                          beta_over_kappa=d.beta / d.kappa, Pi=(d.beta / d.kappa) ** 2 / (1 - 2 * nu),
                          delta_over_W=(d.beta / (scene.W / scene.L)) if scene.dimension == 3 else 0.0,
-                         error_winkler=win, error_extended=exe, error_extended_span=span_err,
+                         error_winkler=win, error_extended=exe, error_extended_span=span_err, error_extended_3d=err3,
                          extended_ms=1e3 * info["extended_model"]["solve_time_s"], extended_span_ms=span_ms,
+                         extended_3d_ms=ms3,
                          reference_wall_s=info.get("wall_time_s")))
     return rows
 
@@ -135,10 +142,13 @@ def plot(rows, path: Path):
             ax.loglog(dw, [100 * r["error_extended"] for r in rr], mk + ls, color="C0")
             ax.loglog(dw, [np.nan if r["error_extended_span"] is None else 100 * r["error_extended_span"] for r in rr],
                       mk + ls, color="C2", mfc="none")
+            ax.loglog(dw, [np.nan if r.get("error_extended_3d") is None else 100 * r["error_extended_3d"] for r in rr],
+                      mk + ls, color="C4", lw=2)
         ax.set_xlabel(r"$\Delta_{max} / W$ (layer thickness over channel half-width)")
         ax.set_title(f"3D, medium level, Reynolds film, {sides} layer sides")
     models = [Line2D([], [], color=c_, label=n) for c_, n in
-              (("C3", "Winkler"), ("C0", "extended (averaged film)"), ("C2", "extended, span film"))]
+              (("C3", "Winkler"), ("C0", "extended (averaged film)"), ("C2", "extended, span film"),
+               ("C4", "extended, 3D layer + span film"))]
     designs = [Line2D([], [], color="0.3", marker=m, ls=ls_, label=t) for m, ls_, t in marks.values()]
     a.legend(fontsize=7)
     b.legend(handles=models, fontsize=7, loc="lower left")

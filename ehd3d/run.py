@@ -193,12 +193,13 @@ class RunConfig:
         kw = self.reduced_inputs()
         return er.solve(kw.pop("xi"), kw.pop("b_over_H"), **kw), self.pressure_scale_Pa
 
-    def extended(self, film="averaged"):
+    def extended(self, film="averaged", layer_3d=None):
         """The extended layer model (ehd_reduced.extended: the layer's plane-strain elasticity with
         its end conditions and, in 3D, its cross-section with the side condition) on the run's
         layer, slip, material, flow, ends and sides: an ExtendedResult; None at nu = 1/2 (the
         extended layer is a displacement form, nu < 1/2). ``film``: the film across the width
-        in 3D ("averaged" or "span", :func:`ehd_reduced.extended.solve_extended`)."""
+        in 3D ("averaged" or "span", :func:`ehd_reduced.extended.solve_extended`); ``layer_3d``:
+        the layer as one 3D body (``solve_extended``'s option, 3D runs only)."""
         if self.nu >= 0.5:
             return None
         from ehd_reduced.extended import solve_extended
@@ -206,7 +207,7 @@ class RunConfig:
         width = float("inf") if self.dimension == 2 else self.W / self.L
         return solve_extended(kw.pop("xi"), kw.pop("b_over_H"), beta=self.beta, nu=self.nu, ends=self.layer_ends,
                               width=width, sides=self.layer_sides if self.dimension == 3 else None,
-                              estimate=False, film=film, **kw)
+                              estimate=False, film=film, layer_3d=layer_3d if self.dimension == 3 else None, **kw)
 
     def to_dict(self) -> dict:
         """The JSON-able record (every field but the scene and design objects, which run.json

@@ -252,6 +252,24 @@ def span_film(scene: Path, run_dir: Path, info: dict):
     return x, ext.gap_at(x), wall
 
 
+def layer_3d_film(scene: Path, run_dir: Path, info: dict):
+    """The extended model with the layer as one 3D body and the span film (``layer_3d=True``) on a
+    3D run: (x, gap, solve time s) on the run CSV's x, or None (2D, nu = 1/2, not converged).
+    Evaluated here (a few seconds per run)."""
+    from .run import prepare
+    if not info.get("converged") or (info.get("boundary") or {}).get("layer_sides") is None:
+        return None
+    ov = {k: v for k, v in (info.get("overrides") or {}).items() if k not in ("fields", "png")}
+    cfg = prepare(scene, info["level"], ov or None, memory_limit_gb=1e6)
+    if cfg.dimension != 3 or cfg.nu >= 0.5:
+        return None
+    t0 = time.perf_counter()
+    ext = cfg.extended(film="span", layer_3d=True)
+    wall = time.perf_counter() - t0
+    x = _read_csv(run_dir / "gap_midplane.csv")["x"]
+    return x, ext.gap_at(x), wall
+
+
 def _slug(label):
     keep = "".join(c if c.isalnum() or c in ".-" else "-" for c in label.split(" (")[0].replace("%", "pc"))
     return "-".join(p for p in keep.replace(".", "p").split("-") if p)
@@ -356,8 +374,10 @@ def layer_models_table(results, sensitivity):
              "`span film`: the extended model with the film's Reynolds equation across the span "
              "(`film=\"span\"`, 3D scenes with free or clamped sides; the run's own column, or evaluated by `validate` "
              "on the same runs where an older run lacks it).", "",
+             "`3D layer`: the layer as one 3D body with the span film (`layer_3d=True`).", "",
              "| scene | Winkler | extended (at x) | goal met? | extended, span film (at x) | goal met? | "
-             "extended solve (ms): averaged, span |", "|---|---|---|---|---|---|---|"]
+             "extended, 3D layer (at x) | goal met? | extended solve (ms): averaged, span, 3D layer |",
+             "|---|---|---|---|---|---|---|---|---|"]
 
     def ms(t):
         return _fmt(t and 1e3 * t, "{:.0f}")
@@ -370,9 +390,12 @@ def layer_models_table(results, sensitivity):
         s = r.get("diff_max_span")
         span = ("–", "–") if s is None else (f"{100 * s / scale:.2f} % ({r['x_of_diff_max_span']:.2f})",
                                             "yes" if layer_goal(w, s / scale) else "no")
+        t3 = r.get("diff_max_3d")
+        l3 = ("–", "–") if t3 is None else (f"{100 * t3 / scale:.2f} % ({r['x_of_diff_max_3d']:.2f})",
+                                           "yes" if layer_goal(w, t3 / scale) else "no")
         lines.append(f"| {r['scene']} | {100 * w:.2f} % | {100 * e:.2f} % ({r['x_of_diff_max_extended']:.2f}) | "
-                     f"{'yes' if layer_goal(w, e) else 'no'} | {span[0]} | {span[1]} | "
-                     f"{ms(r.get('extended_time_s'))}, {ms(r.get('span_time_s'))} |")
+                     f"{'yes' if layer_goal(w, e) else 'no'} | {span[0]} | {span[1]} | {l3[0]} | {l3[1]} | "
+                     f"{ms(r.get('extended_time_s'))}, {ms(r.get('span_time_s'))}, {ms(r.get('layer_3d_time_s'))} |")
     for scene, level, name, info in sensitivity:
         gw, ge = (info.get("gap_difference") or {}).get("max"), (info.get("gap_difference_extended") or {}).get("max")
         gs = (info.get("gap_difference_span") or {}).get("max")
@@ -381,9 +404,11 @@ def layer_models_table(results, sensitivity):
             continue
         w, e = gw / scale, ge / scale
         span = ("–", "–") if gs is None else (f"{100 * gs / scale:.2f} %", "yes" if layer_goal(w, gs / scale) else "no")
+        g3d = (info.get("gap_difference_3d") or {}).get("max")
+        l3 = ("–", "–") if g3d is None else (f"{100 * g3d / scale:.2f} %", "yes" if layer_goal(w, g3d / scale) else "no")
         lines.append(f"| {scene}, {name} ({level}) | {100 * w:.2f} % | {100 * e:.2f} % | {'yes' if layer_goal(w, e) else 'no'} | "
-                     f"{span[0]} | {span[1]} | {ms((info.get('extended_model') or {}).get('solve_time_s'))}, "
-                     f"{ms(info.get('span_time_s'))} |")
+                     f"{span[0]} | {span[1]} | {l3[0]} | {l3[1]} | {ms((info.get('extended_model') or {}).get('solve_time_s'))}, "
+                     f"{ms(info.get('span_time_s'))}, {ms(info.get('layer_3d_time_s'))} |")
     return lines
 
 
@@ -633,6 +658,12 @@ def _validate(args, scenes, out: Path, target: Path):
                 dx = gs - np.asarray(res["gap_ext"])
                 res.update(gap_extended_span=gs.tolist(), diff_max_span=float(np.abs(dx).max()),
                            x_of_diff_max_span=float(x[np.argmax(np.abs(dx))]), span_time_s=sp[2])
+            l3 = layer_3d_film(scene, *runs[lv])
+            if l3 is not None:
+                x = np.asarray(res["x"])
+                d3 = np.interp(x, l3[0], l3[1]) - np.asarray(res["gap_ext"])
+                res.update(diff_max_3d=float(np.abs(d3).max()), x_of_diff_max_3d=float(x[np.argmax(np.abs(d3))]),
+                           layer_3d_time_s=l3[2])
         results.append(res)
     stability, sensitivity = [], []
     if not args.no_stability:
@@ -652,6 +683,10 @@ def _validate(args, scenes, out: Path, target: Path):
             if sp is not None:
                 g3 = _read_csv(out / "runs" / rel / "gap_midplane.csv")["gap_3d"]
                 info = dict(info, gap_difference_span=dict(max=float(np.abs(sp[1] - g3).max())), span_time_s=sp[2])
+            l3 = layer_3d_film(ROOT / "scenes" / f"{scene}.toml", out / "runs" / rel, info)
+            if l3 is not None:
+                g3 = _read_csv(out / "runs" / rel / "gap_midplane.csv")["gap_3d"]
+                info = dict(info, gap_difference_3d=dict(max=float(np.abs(l3[1] - g3).max())), layer_3d_time_s=l3[2])
             sensitivity.append((scene, level, label, info))
     total = time.perf_counter() - t0
     plots(results, out)

@@ -228,17 +228,19 @@ def test_layer_models_table_and_goal():
     res = [dict(scene="s1", gap_ext=[1.0, 4.0], diff_max=0.2, diff_max_extended=0.02, x_of_diff_max_extended=-5.0,
                 extended_time_s=0.012),
            dict(scene="s3", gap_ext=[1.0, 4.0], diff_max=0.16, diff_max_extended=0.12, x_of_diff_max_extended=-5.0,
-                extended_time_s=0.5, diff_max_span=0.01, x_of_diff_max_span=0.5, span_time_s=0.9)]
+                extended_time_s=0.5, diff_max_span=0.01, x_of_diff_max_span=0.5, span_time_s=0.9, diff_max_3d=0.02,
+                x_of_diff_max_3d=-1.0, layer_3d_time_s=3.0)]
     sens = [("s2", "medium", "layer ends free", dict(gap_difference=dict(max=6.0), gap_difference_extended=dict(max=0.04),
                                                       gap_max_3d=8.0, extended_model=dict(solve_time_s=0.02))),
             ("s4", "medium", "layer sides clamped", dict(gap_difference=dict(max=0.8), gap_difference_extended=dict(max=0.2),
                                                           gap_difference_span=dict(max=0.3), span_time_s=0.1,
+                                                          gap_difference_3d=dict(max=0.1), layer_3d_time_s=2.5,
                                                           gap_max_3d=8.0, extended_model=dict(solve_time_s=0.02)))]
     text = "\n".join(layer_models_table(res, sens))
-    assert "| s1 | 5.00 % | 0.50 % (-5.00) | yes | – | – | 12, – |" in text
-    assert "| s3 | 4.00 % | 3.00 % (-5.00) | no | 0.25 % (0.50) | yes | 500, 900 |" in text
-    assert "| s2, layer ends free (medium) | 75.00 % | 0.50 % | yes | – | – | 20, – |" in text
-    assert "| s4, layer sides clamped (medium) | 10.00 % | 2.50 % | yes | 3.75 % | no | 20, 100 |" in text
+    assert "| s1 | 5.00 % | 0.50 % (-5.00) | yes | – | – | – | – | 12, –, – |" in text
+    assert "| s3 | 4.00 % | 3.00 % (-5.00) | no | 0.25 % (0.50) | yes | 0.50 % (-1.00) | yes | 500, 900, 3000 |" in text
+    assert "| s2, layer ends free (medium) | 75.00 % | 0.50 % | yes | – | – | – | – | 20, –, – |" in text
+    assert "| s4, layer sides clamped (medium) | 10.00 % | 2.50 % | yes | 3.75 % | no | 1.25 % | yes | 20, 100, 2500 |" in text
 
 
 def test_reuse_keeps_only_runs_of_the_scene_file_as_it_reads_now(tmp_path):
