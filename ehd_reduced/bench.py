@@ -9,7 +9,8 @@ runs on this machine (at least 5 runs or 0.3 s). The second table times the
 100-point pressure-drop curve of figure 9 (fig4b, profiled layer). The third times the
 layer models side by side on the 1001-point grid (the paper's designs of fig3b, Table I
 and II, in the 2D slit and at W = L/10 with free sides; Table II at W = L with free sides
-and either film): the Winkler solve (auto, rtol
+and either film; fig6a Table II at W = L with the 3D layer, whose "layer nodes" are its dofs): the
+Winkler solve (auto, rtol
 1e-8) and the extended layer's (ehd_reduced.extended) cold, in a fresh state (the layer
 assembled and, at finite width, the cross-sections solved), and warm (the same layer
 solved again, as in a flow sweep or a design loop).
@@ -85,7 +86,8 @@ def run(quick=False):
 
 LAYER_CASES = (("fig3b", "table1", float("inf"), None, "averaged"), ("fig3b", "table2", float("inf"), None, "averaged"),
                ("fig3b", "table1", 0.1, "free", "averaged"), ("fig3b", "table2", 0.1, "free", "averaged"),
-               ("fig3b", "table2", 1.0, "free", "averaged"), ("fig3b", "table2", 1.0, "free", "span"))
+               ("fig3b", "table2", 1.0, "free", "averaged"), ("fig3b", "table2", 1.0, "free", "span"),
+               ("fig6a", "table2", 1.0, "free", "3d"))
 
 
 def layer_rows():
@@ -100,20 +102,24 @@ def layer_rows():
 
         def ext():
             return extended.solve_extended(c.xi_at, c.b_over_H_at, beta=c.beta, nu=nu, width=width, sides=sides,
-                                           estimate=False, film=film, **kw)
+                                           estimate=False, film="span" if film == "3d" else film,
+                                           layer_3d=film == "3d" or None, **kw)
 
         def cold():
             extended._LAYERS.clear()
             layer._SECTIONS.clear()
             extended._section.cache_clear()
+            extended._LAYERS_3D.clear()
             return ext()
         _, t_cold = _timed(cold, min_runs=3, min_time=0.0)
-        r, t_warm = _timed(ext, min_runs=3 if film == "span" else 5)
+        r, t_warm = _timed(ext, min_runs=5 if film == "averaged" else 3)
         diff = float(np.abs(r.gap - c.gap).max() / np.abs(c.gap).max())
-        rows.append(dict(case=f"{name}, {system}", width=width, sides=sides or "", film=film if sides else "",
+        rows.append(dict(case=f"{name}, {system}", width=width, sides=sides or "",
+                         film=("span, 3D layer" if film == "3d" else film) if sides else "",
                          winkler_ms=1e3 * t_w,
                          extended_cold_ms=1e3 * t_cold, extended_warm_ms=1e3 * t_warm,
-                         layer_nodes=r.layer_model["layer_nodes"], newton=r.newton_iterations,
+                         layer_nodes=r.layer_model["layer_nodes"] if film != "3d" else r.layer_model["layer_3d"]["dofs"],
+                         newton=r.newton_iterations,
                          extended_vs_winkler=diff))
     return rows
 

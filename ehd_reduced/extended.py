@@ -26,8 +26,9 @@ What it leaves out (and what that is worth, measured against the 2D and 3D refer
 ``validation/report.md``): the fluid's shear on the layer (~1e-4 of the gap); the coupling of
 the cross-section's and the length-wise responses beyond their product, which matters where
 the layer is thick against x_c and free at its sides (fig6a's layer, up to 9.2 mm = 0.9 x_c
-thick, at W = L: the product's midplane compliance under a uniform load is up to 10.4 % above
-a 3D elasticity solve of the same layer, ``ehd3d layer-check``); and, with the default averaged film, the film's span-wise pressure variation.
+thick, at W = L: the product's midplane compliance under a uniform load is 9.5 % below a 3D
+elasticity solve of the same layer at x = 0, ``ehd3d layer-check``; ``layer_3d=True`` solves
+the layer as one 3D body instead, :mod:`ehd_reduced.layer3d`); and, with the default averaged film, the film's span-wise pressure variation.
 """
 from __future__ import annotations
 
@@ -97,7 +98,7 @@ def default_mesh(ends):
     return (4, 0.1, 0.25) if ends == "rollers" else (8, 0.05, 0.05)
 
 
-def cautions(beta, kappa, nu, width, sides, film):
+def cautions(beta, kappa, nu, width, sides, film, layer_3d=False):
     """Where the extended model is known to miss (``docs/layer-map.png``, ``ehd3d layer-check``):
     short notes for a result's ``layer_model["cautions"]``; empty where the references hold it
     within about 1 % of the max gap."""
@@ -105,6 +106,17 @@ def cautions(beta, kappa, nu, width, sides, film):
     if not math.isfinite(width) or sides == "rollers":
         return out
     thick, dw, wx = beta / kappa, beta / width, width / kappa  # Delta_max / x_c, Delta_max / W, W / x_c
+    if layer_3d:
+        if sides == "free" and dw > 1.0:
+            out.append(f"free side faces taller than the channel is wide (Delta_max / W = {dw:.3g}): the 3D layer needs "
+                       "more cells through the thickness than the default 2 (fig6a Table II at W = L/10: 5.9, 3.2, "
+                       "2.7, 2.5 % of the max gap with 2, 4, 6, 8), and the product layer (no layer_3d) holds 0.7-1.8 % "
+                       "there in the layer map")
+        elif sides == "free" and nu >= 0.48 and wx < 2.0:
+            out.append(f"nearly incompressible layer (nu = {nu:g}) free at its sides in a channel W = {wx:.3g} x_c wide: "
+                       "the 3D layer misses the 3D reference by up to 5.6 % of the max gap there (layer map, fig3b "
+                       "Table II at W = 0.3 L)")
+        return out
     if sides == "free" and nu >= 0.48:
         if film == "averaged" and wx >= 2.0 and thick < 0.5:
             out.append(f"nearly incompressible layer (nu = {nu:g}) free at its sides in a wide channel (W = {wx:.3g} "
@@ -115,9 +127,9 @@ def cautions(beta, kappa, nu, width, sides, film):
                        "reference by 2-8 % of the max gap at Delta/W = 0.06-2 (layer map, Table II)")
     if thick > 0.5 and (sides == "free" and dw < 1.5 or sides == "clamped" and dw > 1.5):
         out.append(f"a layer thick against x_c (Delta_max / x_c = {thick:.3g}, Delta_max / W = {dw:.3g}, {sides} sides): "
-                   "its length-wise and span-wise responses couple beyond their product (up to 10 % of its compliance "
-                   "on fig6a, up to 11 % of the max gap in the layer map); check the layer with "
-                   "`python3 -m ehd3d layer-check`")
+                   "its length-wise and span-wise responses couple beyond their product (9.5 % of its compliance on "
+                   "fig6a, up to 11 % of the max gap in the layer map); layer_3d=True (--layer-3d) solves it as one "
+                   "3D body (fig6a Table II at W = L: 0.63 %)")
     return out
 
 
@@ -311,7 +323,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
                     section_ratios=None if sec is None or isinstance(sec, _Flat) else len(sec.r),
                     film=("span" if span else "averaged") if finite else None,
                     span_steps=span_steps,
-                    cautions=[] if mesh3d is not None else cautions(beta, kappa, nu, width, sides, film))
+                    cautions=cautions(beta, kappa, nu, width, sides, film, layer_3d=mesh3d is not None))
     return ExtendedResult(**arrays, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, method="extended-layer",
                           message=f"Newton converged in {sol.newton_iterations} iterations (residual {sol.residual:.2g})"
                           + (f"; the film across the span in {span_steps} fixed-point steps" if span else "")

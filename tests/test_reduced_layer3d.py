@@ -69,7 +69,7 @@ def test_3d_layer_meets_the_3d_reference_where_the_product_misses():
     err = lambda r: float(np.abs(r.gap_at(x) - g3).max() / g3.max())  # noqa: E731
     assert err(r3) < 0.01 and err(avg) > 0.025
     assert r3.layer_model["film"] == "span" and r3.layer_model["layer_3d"]["cells"] == [40, 2, 14]
-    assert "3D layer" in r3.message and r3.layer_model["cautions"] == []
+    assert "3D layer" in r3.message and r3.layer_model["cautions"] == []  # where the map holds it within 1 %
 
 
 def test_refusals():

@@ -153,7 +153,11 @@ def test_cautions_name_where_the_references_found_the_model_off():
     assert "film='span' is the accurate film" in c(0.059, 0.2, 0.49, 1.0, "free", "averaged")[0]
     assert "2-8 %" in c(0.059, 0.2, 0.49, 0.1, "free", "averaged")[0]
     thick = c(0.184, 0.2, 0.46, 1.0, "free", "averaged")
-    assert len(thick) == 1 and "layer-check" in thick[0]
-    assert "layer-check" in c(0.184, 0.2, 0.49, 0.03, "clamped", "averaged")[0]
+    assert len(thick) == 1 and "layer_3d=True" in thick[0]
+    assert "layer_3d=True" in c(0.184, 0.2, 0.49, 0.03, "clamped", "averaged")[0]
+    assert c(0.184, 0.2, 0.49, 1.0, "free", "span", layer_3d=True) == []  # fig6a Table II at W = L: 0.63 %
+    assert "cells through the thickness" in c(0.184, 0.2, 0.49, 0.1, "free", "span", layer_3d=True)[0]
+    assert "5.6 %" in c(0.059, 0.2, 0.49, 0.3, "free", "span", layer_3d=True)[0]
+    assert c(0.184, 0.2, 0.49, 0.03, "clamped", "span", layer_3d=True) == []
     r = _fig3b_table2(1.0, "averaged")
     assert r.layer_model["cautions"] == c(r.layer_model["beta"], r.kappa, 0.49, 1.0, "free", "averaged")
