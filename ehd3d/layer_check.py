@@ -13,8 +13,9 @@ writes ``layer_check.csv`` (x, z / W, 3D and reduced ratios on the layer's surfa
 and prints the midplane table. It tells whether the reduced layer holds for a layer before a
 design leans on it: the product of the two plane responses is exact for a layer of uniform
 thickness and for an infinitely wide one; where the layer is thick against x_c and free at its
-sides its thickness changes couple the two (fig6a's layer: the product's midplane compliance
-is up to 11 % above the 3D one).
+sides its thickness changes couple the two (fig6a Table II's layer at W = L: the product's
+midplane compliance is 9.5 % below the 3D one at x = 0; fig3b's within 0.1 %). The reduced
+model's ``layer_3d=True`` solves the layer as one body (ehd_reduced.layer3d).
 
 The mesh: ``--nx`` elements along 2L (uniform), ``--ny`` through the thickness, ``--nz``
 across the half-width (graded to the side face, z = W sin(pi zeta / 2)); a second solve on
