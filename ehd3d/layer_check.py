@@ -115,16 +115,24 @@ def reduced(delta, kappa, nu, W, ends, sides, x, z):
     return wx * s
 
 
-def check(scene_path, nx=80, ny=4, nz=28, estimate=True, nu=None):
-    """Both ratios for the scene's layer; returns (rows (x, z/W, ratio_3d, ratio_reduced), summary)."""
+def _load(scene_path, nu=None):
+    """The scene and the layer's Poisson ratio, checked (ValueError naming what is wrong)."""
     import geo
     scene = geo.load(scene_path)
     if scene.dimension != 3:
         raise ValueError(f"{scene_path}: layer-check needs a 3D scene (its layer's sides and width)")
-    d = scene.design()
     nu = scene.system.nu if nu is None else nu
     if not 0.0 <= nu < 0.5:
         raise ValueError(f"--nu must lie in [0, 0.5) (the displacement form); got {nu!r}")
+    return scene, nu
+
+
+def check(scene_path, nx=80, ny=4, nz=28, estimate=True, nu=None, scene=None):
+    """Both ratios for the scene's layer; returns (rows (x, z/W, ratio_3d, ratio_reduced), summary).
+    ``scene``: the scene already loaded from ``scene_path`` (and ``nu`` resolved) by :func:`_load`."""
+    if scene is None:
+        scene, nu = _load(scene_path, nu)
+    d = scene.design()
     kappa, beta = d.kappa, d.beta
     W = scene.W / scene.L / kappa
 
@@ -200,19 +208,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from ehd_reduced._io import OutputDir, OutputError
     try:
-        import geo
-        scene = geo.load(args.scene)
-        if scene.dimension != 3:
-            raise ValueError(f"{args.scene}: layer-check needs a 3D scene (its layer's sides and width)")
-        if args.nu is not None and not 0.0 <= args.nu < 0.5:
-            raise ValueError(f"--nu must lie in [0, 0.5) (the displacement form); got {args.nu!r}")
+        scene, nu = _load(args.scene, args.nu)
         out = OutputDir(Path(args.out), tool="ehd3d layer-check")
     except (ValueError, OSError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
         with out as od:
-            rows, summary = check(args.scene, args.nx, args.ny, args.nz, not args.no_estimate, args.nu)
+            rows, summary = check(args.scene, args.nx, args.ny, args.nz, not args.no_estimate, nu, scene=scene)
             np.savetxt(od.tmp / "layer_check.csv", rows, delimiter=",", header="x,z_over_W,ratio_3d,ratio_reduced",
                        comments="", fmt="%.10g")
             (od.tmp / "layer_check.json").write_text(json.dumps(summary, indent=1) + "\n")

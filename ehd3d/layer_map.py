@@ -81,7 +81,7 @@ def _errors(run_dir: Path):
 def build(work: Path, ranks: int, reuse: bool):
     from geo.scene import load
 
-    from .validate import launch, layer_3d_film, span_film
+    from .validate import extra_models, launch
     rows = []
     for name, path, level, extra, ov in points(work):
         info = launch(path, level, work / "runs" / name, ranks, extra, tag="layer-map", reuse=reuse)
@@ -89,16 +89,11 @@ def build(work: Path, ranks: int, reuse: bool):
             raise RuntimeError(f"layer-map: the reference run {name} failed: {info.get('error')}")
         scene = load(path)
         win, exe = _errors(work / "runs" / name)
-        sp = span_film(path, work / "runs" / name, info)
-        span_err = span_ms = None
-        if sp is not None:
-            ref = np.array([float(r["gap_3d"]) for r in csv.DictReader(open(work / "runs" / name / "gap_midplane.csv"))])
-            span_err, span_ms = float(np.abs(sp[1] - ref).max() / np.abs(ref).max()), 1e3 * sp[2]
-        l3 = layer_3d_film(path, work / "runs" / name, info)
-        err3 = ms3 = None
-        if l3 is not None:
-            ref = np.array([float(r["gap_3d"]) for r in csv.DictReader(open(work / "runs" / name / "gap_midplane.csv"))])
-            err3, ms3 = float(np.abs(l3[1] - ref).max() / np.abs(ref).max()), 1e3 * l3[2]
+        _, ref, models = extra_models(path, work / "runs" / name, info)
+        (span_err, span_ms), (err3, ms3) = [
+            (None, None) if models[key] is None else
+            (float(np.abs(models[key][0] - ref).max() / np.abs(ref).max()), 1e3 * models[key][1])
+            for key in ("span", "3d")]
         d = scene.design()
         nu = ov.get("nu", scene.system.nu)
         rows.append(dict(point=name, dimension=scene.dimension, level=level, nu=nu,

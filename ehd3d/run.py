@@ -536,25 +536,21 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, exts=(None, No
     xm = x_if[mid, 0] / kL
     order = np.argsort(xm)
     xm, gm = xm[order], gap[mid][order]
-    gr = red.gap_at(np.clip(xm, red.x[0], red.x[-1]))
-    info["gap_difference"] = dict(max=float(np.abs(gm - gr).max()),
-                                  l2=float(np.sqrt(np.trapezoid((gm - gr) ** 2, xm) / (xm[-1] - xm[0]))))
+    cols, vals = ["x", "gap_3d"], [xm, gm]
+
+    def model(res, name, record):  # a reduced model's gap on the run's x: its CSV column, its differences
+        if res is None:
+            return None
+        g = res.gap_at(np.clip(xm, res.x[0], res.x[-1]))
+        info[record] = dict(max=float(np.abs(gm - g).max()),
+                            l2=float(np.sqrt(np.trapezoid((gm - g) ** 2, xm) / (xm[-1] - xm[0]))))
+        cols.append(name)
+        vals.append(g)
+        return g
+    gr = model(red, "gap_reduced", "gap_difference")
     info["gap_max_3d"] = float(gm.max())
-    cols, vals = ["x", "gap_3d", "gap_reduced"], [xm, gm, gr]
-    ge = None
-    if ext is not None:
-        ge = ext.gap_at(np.clip(xm, ext.x[0], ext.x[-1]))
-        info["gap_difference_extended"] = dict(
-            max=float(np.abs(gm - ge).max()), l2=float(np.sqrt(np.trapezoid((gm - ge) ** 2, xm) / (xm[-1] - xm[0]))))
-        cols.append("gap_extended")
-        vals.append(ge)
-    gs = None
-    if ext_span is not None:
-        gs = ext_span.gap_at(np.clip(xm, ext_span.x[0], ext_span.x[-1]))
-        info["gap_difference_extended_span"] = dict(
-            max=float(np.abs(gm - gs).max()), l2=float(np.sqrt(np.trapezoid((gm - gs) ** 2, xm) / (xm[-1] - xm[0]))))
-        cols.append("gap_extended_span")
-        vals.append(gs)
+    ge = model(ext, "gap_extended", "gap_difference_extended")
+    gs = model(ext_span, "gap_extended_span", "gap_difference_extended_span")
     target = scene.target() if scene.layer is not None else None
     if target is not None:  # a given layer (ehd3d design's scene.toml): how far from the target it is
         gt = np.asarray(target(xm), dtype=float) * np.ones_like(xm)

@@ -229,45 +229,41 @@ def analyse(name, runs, levels):
     return res
 
 
-def span_film(scene: Path, run_dir: Path, info: dict):
-    """The extended model with the film across the span (film="span") on a 3D run's layer,
-    material and sides, against the run's midplane gap: (x, gap_span, solve time s) on the run
-    CSV's x; None for 2D runs, side rollers (a span-wise uniform layer), nu = 1/2 or a run
-    that did not converge. The run's own ``gap_extended_span`` column where it has one, else
-    evaluated here (reduced-model cost) for runs made before ``ehd3d run`` wrote it."""
-    from .run import prepare
-    if not info.get("converged") or (info.get("boundary") or {}).get("layer_sides") in (None, "rollers"):
-        return None
-    csv_ = _read_csv(run_dir / "gap_midplane.csv")
-    if "gap_extended_span" in csv_:  # ehd3d run wrote it (runs since the span film came in)
-        return csv_["x"], csv_["gap_extended_span"], (info.get("extended_model_span") or {}).get("solve_time_s")
-    ov = {k: v for k, v in (info.get("overrides") or {}).items() if k not in ("fields", "png")}
-    cfg = prepare(scene, info["level"], ov or None, memory_limit_gb=1e6)
-    if cfg.dimension != 3 or cfg.nu >= 0.5:
-        return None
-    t0 = time.perf_counter()
-    ext = cfg.extended(film="span")
-    wall = time.perf_counter() - t0
-    x = _read_csv(run_dir / "gap_midplane.csv")["x"]
-    return x, ext.gap_at(x), wall
+#: the reduced models that validate and layer-map evaluate on a 3D run beside the run's own two:
+#: (key, solve_extended options, the run's CSV column and run.json record if ehd3d run wrote them)
+EXTRA_MODELS = (("span", dict(film="span"), "gap_extended_span", "extended_model_span"),
+                ("3d", dict(film="span", layer_3d=True), None, None))
 
 
-def layer_3d_film(scene: Path, run_dir: Path, info: dict):
-    """The extended model with the layer as one 3D body and the span film (``layer_3d=True``) on a
-    3D run: (x, gap, solve time s) on the run CSV's x, or None (2D, nu = 1/2, not converged).
-    Evaluated here (a few seconds per run)."""
+def extra_models(scene: Path, run_dir: Path, info: dict):
+    """The extended model with the film across the span, and with the layer as one 3D body and
+    the span film, on a 3D run's layer, material and sides: (x, gap_3d, {key: (gap, solve time
+    s) or None}) on the run CSV's x (key of :data:`EXTRA_MODELS`). The span film is None at side
+    rollers (a span-wise uniform layer), both are None for 2D runs, nu = 1/2 or a run that did not
+    converge. The run's own column where ``ehd3d run`` wrote one; else evaluated here
+    (reduced-model cost; the run's configuration prepared once for both)."""
     from .run import prepare
-    if not info.get("converged") or (info.get("boundary") or {}).get("layer_sides") is None:
-        return None
-    ov = {k: v for k, v in (info.get("overrides") or {}).items() if k not in ("fields", "png")}
-    cfg = prepare(scene, info["level"], ov or None, memory_limit_gb=1e6)
-    if cfg.dimension != 3 or cfg.nu >= 0.5:
-        return None
-    t0 = time.perf_counter()
-    ext = cfg.extended(film="span", layer_3d=True)
-    wall = time.perf_counter() - t0
-    x = _read_csv(run_dir / "gap_midplane.csv")["x"]
-    return x, ext.gap_at(x), wall
+    out = {key: None for key, *_ in EXTRA_MODELS}
+    sides = (info.get("boundary") or {}).get("layer_sides")
+    if not info.get("converged") or sides is None:
+        return None, None, out
+    c = _read_csv(run_dir / "gap_midplane.csv")
+    cfg = None
+    for key, options, column, record in EXTRA_MODELS:
+        if key == "span" and sides == "rollers":
+            continue
+        if column in c:
+            out[key] = (c[column], (info.get(record) or {}).get("solve_time_s"))
+            continue
+        if cfg is None:
+            ov = {k: v for k, v in (info.get("overrides") or {}).items() if k not in ("fields", "png")}
+            cfg = prepare(scene, info["level"], ov or None, memory_limit_gb=1e6)
+        if cfg.dimension != 3 or cfg.nu >= 0.5:
+            break
+        t0 = time.perf_counter()
+        ext = cfg.extended(**options)
+        out[key] = (ext.gap_at(c["x"]), time.perf_counter() - t0)
+    return c["x"], c["gap_3d"], out
 
 
 def _slug(label):
@@ -651,19 +647,17 @@ def _validate(args, scenes, out: Path, target: Path):
         res["build"] = level_builds(scene, args.levels)
         if "gap_extended" in res:
             lv = [lv for lv in args.levels if runs[lv][1].get("converged")][-1]
-            sp = span_film(scene, *runs[lv])
-            if sp is not None:
-                x = np.asarray(res["x"])
-                gs = np.interp(x, sp[0], sp[1])
-                dx = gs - np.asarray(res["gap_ext"])
-                res.update(gap_extended_span=gs.tolist(), diff_max_span=float(np.abs(dx).max()),
-                           x_of_diff_max_span=float(x[np.argmax(np.abs(dx))]), span_time_s=sp[2])
-            l3 = layer_3d_film(scene, *runs[lv])
-            if l3 is not None:
-                x = np.asarray(res["x"])
-                d3 = np.interp(x, l3[0], l3[1]) - np.asarray(res["gap_ext"])
-                res.update(diff_max_3d=float(np.abs(d3).max()), x_of_diff_max_3d=float(x[np.argmax(np.abs(d3))]),
-                           layer_3d_time_s=l3[2])
+            xr, _, extra = extra_models(scene, *runs[lv])
+            x = np.asarray(res["x"])
+            for key, time_key in (("span", "span_time_s"), ("3d", "layer_3d_time_s")):
+                if extra[key] is None:
+                    continue
+                gk = np.interp(x, xr, extra[key][0])
+                dk = gk - np.asarray(res["gap_ext"])
+                res.update({f"diff_max_{key}": float(np.abs(dk).max()),
+                            f"x_of_diff_max_{key}": float(x[np.argmax(np.abs(dk))]), time_key: extra[key][1]})
+                if key == "span":
+                    res["gap_extended_span"] = gk.tolist()
         results.append(res)
     stability, sensitivity = [], []
     if not args.no_stability:
@@ -679,14 +673,12 @@ def _validate(args, scenes, out: Path, target: Path):
                 continue
             rel = "sensitivity-" + scene + "-" + label.split(" (")[0].replace(" ", "-")
             info = run(ROOT / "scenes" / f"{scene}.toml", level, rel, extra)
-            sp = span_film(ROOT / "scenes" / f"{scene}.toml", out / "runs" / rel, info)
-            if sp is not None:
-                g3 = _read_csv(out / "runs" / rel / "gap_midplane.csv")["gap_3d"]
-                info = dict(info, gap_difference_span=dict(max=float(np.abs(sp[1] - g3).max())), span_time_s=sp[2])
-            l3 = layer_3d_film(ROOT / "scenes" / f"{scene}.toml", out / "runs" / rel, info)
-            if l3 is not None:
-                g3 = _read_csv(out / "runs" / rel / "gap_midplane.csv")["gap_3d"]
-                info = dict(info, gap_difference_3d=dict(max=float(np.abs(l3[1] - g3).max())), layer_3d_time_s=l3[2])
+            _, g3, models = extra_models(ROOT / "scenes" / f"{scene}.toml", out / "runs" / rel, info)
+            for key, diff_key, time_key in (("span", "gap_difference_span", "span_time_s"),
+                                            ("3d", "gap_difference_3d", "layer_3d_time_s")):
+                if models[key] is not None:
+                    info = dict(info, **{diff_key: dict(max=float(np.abs(models[key][0] - g3).max())),
+                                         time_key: models[key][1]})
             sensitivity.append((scene, level, label, info))
     total = time.perf_counter() - t0
     plots(results, out)

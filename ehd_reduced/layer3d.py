@@ -20,7 +20,7 @@ of the compliance on fig6a's layer). Here the layer is solved as one body:
 
 :func:`coupled` solves the film across the span (:class:`ehd_reduced.layer.SpanFilm`) on it: the
 fixed point p = F(p), each step one back-substitution of the layer and one film solve, by the
-Anderson mixing of :func:`ehd_reduced.layer.anderson`.
+Anderson mixing of :func:`ehd_reduced.layer.film_fixed_point`.
 """
 from __future__ import annotations
 
@@ -30,10 +30,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import ChannelClosedError
-
-ENDS = ("rollers", "free", "clamped")
-SIDES = ("free", "clamped", "rollers")
+from .layer import ENDS, SIDES, film_fixed_point
 _G1, _W1 = np.polynomial.legendre.leggauss(3)
 
 
@@ -167,18 +164,7 @@ def coupled(layer: Layer3D, bb, *, a_w: float, p0_bar: float, width_over_H: floa
     """The film across the span on the 3D layer: p = F(p), F the film (:class:`SpanFilm`, on the
     layer's face nodes, side walls' deficit included) on the gap 1 + a_w w(p). ``p_start`` the
     start at the x nodes (the width-averaged film's pressure). Returns (P (x, z), steps)."""
-    from . import layer as ly
-    film = ly.SpanFilm(layer.x, layer.z / layer.W, layer.W, side_wall=ly.C_SIDE_WALL / float(width_over_H))
-    BB = np.broadcast_to(np.asarray(bb(layer.x), float) if callable(bb) else float(bb), layer.x.shape)[:, None]
-
-    def F(P):
-        g = 1.0 + a_w * layer.response(P)
-        if not np.all(g > 0):
-            i, _ = np.unravel_index(np.argmin(g), g.shape)
-            raise ChannelClosedError(float(layer.x[i]), "extended layer model, 3D layer")
-        c = g * g * g * (g + 4 * BB) / (g + BB)
-        return p0_bar + film.pressure(c, g[:, -1])
-
-    P0 = np.repeat(np.asarray(p_start, float)[:, None], layer.shape[1], 1)
-    P, steps, _ = ly.anderson(F, P0, tol=tol, max_iter=max_iter, what="extended layer model, film on the 3D layer")
+    P, steps, _ = film_fixed_point(layer.response, layer.x, layer.z / layer.W, layer.W, bb, a_w=a_w, p0_bar=p0_bar,
+                                   width_over_H=width_over_H, p_start=p_start, tol=tol, max_iter=max_iter,
+                                   what="extended layer model, film on the 3D layer")
     return P, steps
