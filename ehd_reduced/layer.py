@@ -771,23 +771,23 @@ def span_coupled(layer: Layer, bb, *, a_w: float, p0_bar: float, section: CrossS
     half = section.z >= -1e-12
     zeta = section.z[half]
     S = section.shape(np.asarray(delta(nodes), float))[:, half]
-    P, steps, first = film_fixed_point(lambda P: layer.solve(P) * S, nodes, zeta, W, bb, a_w=a_w, p0_bar=p0_bar,
+    P, steps, first = film_fixed_point(lambda P: 1.0 + a_w * layer.solve(P) * S, nodes, zeta, W, bb, p0_bar=p0_bar,
                                        width_over_H=width_over_H, p_start=p_start, tol=tol, max_iter=max_iter,
                                        memory=memory, what="extended layer model, film across the span")
     return P, zeta, steps, first
 
 
-def film_fixed_point(surface, x, zeta, W, bb, *, a_w: float, p0_bar: float, width_over_H: float, p_start,
+def film_fixed_point(gap, x, zeta, W, bb, *, p0_bar: float, width_over_H: float, p_start,
                      tol=1e-6, max_iter=60, memory=6, what="film across the span"):
     """The film across the span (:class:`SpanFilm` on the grid x times zeta, side walls' deficit
-    included) on a layer whose surface moves by ``surface(P)`` (x, zeta) under the pressure P
-    there: the fixed point P = p0_bar + film(1 + a_w surface(P)) by :func:`anderson`, from
-    ``p_start`` at x, uniform across the span. Returns (P, steps, first change)."""
+    included) on a layer whose gap is ``gap(P)`` (x, zeta) under the pressure P there: the fixed
+    point P = p0_bar + film(gap(P)) by :func:`anderson`, from ``p_start`` at x, uniform across
+    the span. Returns (P, steps, first change)."""
     BB = np.broadcast_to(np.asarray(bb(x), float) if callable(bb) else float(bb), np.shape(x))[:, None]
     film = SpanFilm(x, zeta, W, side_wall=C_SIDE_WALL / float(width_over_H))
 
     def F(P):
-        g = 1.0 + a_w * surface(P)
+        g = gap(P)
         if not np.all(g > 0):
             i, _ = np.unravel_index(np.argmin(g), g.shape)
             raise ChannelClosedError(float(x[i]), what)

@@ -164,7 +164,8 @@ def coupled(layer: Layer3D, bb, *, a_w: float, p0_bar: float, width_over_H: floa
     """The film across the span on the 3D layer: p = F(p), F the film (:class:`SpanFilm`, on the
     layer's face nodes, side walls' deficit included) on the gap 1 + a_w w(p). ``p_start`` the
     start at the x nodes (the width-averaged film's pressure). Returns (P (x, z), steps)."""
-    P, steps, _ = film_fixed_point(layer.response, layer.x, layer.z / layer.W, layer.W, bb, a_w=a_w, p0_bar=p0_bar,
+    P, steps, _ = film_fixed_point(lambda P: 1.0 + a_w * layer.response(P), layer.x, layer.z / layer.W, layer.W, bb,
+                                   p0_bar=p0_bar,
                                    width_over_H=width_over_H, p_start=p_start, tol=tol, max_iter=max_iter,
                                    what="extended layer model, film on the 3D layer")
     return P, steps
