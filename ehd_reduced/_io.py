@@ -15,8 +15,11 @@ either the previous complete output or the new one:
   an :class:`OutputError` naming the path, a target that exists but is not a
   directory, a non-empty directory that this project did not make (it has no
   ``.ehd-output`` marker: ``--out .`` or ``--out scenes`` must never delete the
-  user's files), a parent that cannot be made or written, and a name longer
-  than the file system allows.
+  user's files), an output of another of the project's tools (the marker names
+  the tool that made it: ``ehd3d layer-check --out`` an hour-long ``ehd3d
+  design`` output is refused, not replaced), a mount point (the finished output
+  is swapped in by a rename, which a mount point refuses), a parent that cannot
+  be made or written, and a name longer than the file system allows.
 * :class:`OutputDir` takes an exclusive lock on the target (``flock`` on a
   lock file beside it) for the whole run, so a second run into the same
   directory is refused at once instead of mixing its files with the first's;
@@ -25,6 +28,11 @@ either the previous complete output or the new one:
   ``renameat2(RENAME_EXCHANGE)`` (two renames where that call is missing),
   then deletes the previous output, which it has just checked is one of ours.
   :meth:`OutputDir.abort` (a failed run) deletes only the sibling it made.
+* Leftovers of a killed run (SIGKILL, a power cut: no ``finally`` ran): the
+  next :class:`OutputDir` opened in the same parent directory, by any tool and
+  for any target, deletes the build directories there whose marker names a
+  target whose lock is free (so the run that made them is dead), and the free
+  lock files. A SIGINT or SIGTERM unwinds the run, which removes its own.
 """
 from __future__ import annotations
 
@@ -131,10 +139,28 @@ def _why(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
-def check_output_dir(path, what: str = "--out") -> Path:
+def output_tool(path) -> str | None:
+    """The tool that made the output directory ``path`` (from its marker), or None if the
+    marker is missing or names no tool."""
+    try:
+        stamp = json.loads((Path(path) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return stamp.get("tool") if isinstance(stamp, dict) else None
+
+
+def _describe(p: Path, entries) -> str:
+    shown = sorted(e for e in entries if e != MARKER)
+    more = f", ... ({len(shown)} entries)" if len(shown) > 6 else ""
+    return ", ".join(shown[:6]) + more
+
+
+def check_output_dir(path, what: str = "--out", tool: str | None = None) -> Path:
     """The absolute target directory, or an OutputError saying why it cannot be used.
 
-    Nothing is created or changed. ``what`` names the option in messages."""
+    Nothing is created or changed. ``what`` names the option in messages; ``tool`` (e.g.
+    ``"ehd3d run"``), if given, is the tool that will write it: an earlier output of another
+    tool is refused."""
     raw = str(path)
     if not raw.strip():
         raise OutputError(f"{what}: empty path")
@@ -160,6 +186,16 @@ def check_output_dir(path, what: str = "--out") -> Path:
             raise OutputError(f"{what} {raw}: the directory exists, is not empty and was not made by this "
                               f"project (no {MARKER} in it); its files would be replaced: choose a new or "
                               f"empty directory")
+        if tool is not None and entries and MARKER in entries:
+            made_by = output_tool(p)
+            if made_by != tool:
+                by = f"the output of `{made_by}`" if made_by else "an output of this project whose tool is not recorded"
+                raise OutputError(f"{what} {raw}: the directory holds {by} ({_describe(p, entries)}), not of "
+                                  f"`{tool}`; it would be replaced: choose another directory")
+        if os.path.ismount(p):
+            raise OutputError(f"{what} {raw}: is a mount point; a finished output is swapped in by renaming "
+                              f"a directory built beside it, which a mount point refuses: give a directory "
+                              f"inside it, e.g. {p / 'results'}")
     parent = _existing_parent(p.parent)
     if not parent.is_dir():
         raise OutputError(f"{what} {raw}: {parent} is not a directory")
@@ -191,6 +227,117 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
+#: the OutputDirs open in this process (for :func:`emergency_cleanup`)
+_OPEN: set = set()
+
+
+def emergency_cleanup() -> list:
+    """Delete the build directories and lock files of every OutputDir open in this process,
+    from any thread, without waiting for the run to unwind: for a process that must end now
+    (a signal that arrived while the main thread is inside a long library call). Returns the
+    build directories removed."""
+    removed = []
+    for od in list(_OPEN):
+        if od.tmp is not None:
+            shutil.rmtree(od.tmp, ignore_errors=True)
+            removed.append(od.tmp)
+        if od._lock_fd is not None:
+            try:
+                os.unlink(od._lock_path)
+            except OSError:
+                pass
+    return removed
+
+
+#: how long a run waits for a target's lock before it says another run holds it (a cleanup
+#: of leftovers by another run holds a free lock for a moment)
+LOCK_WAIT_S = 2.0
+
+
+def lock_path(target: Path) -> Path:
+    """The lock file of output directory ``target`` (beside it)."""
+    target = Path(target)
+    return target.parent / f".ehd-lock-{hashlib.sha1(os.fsencode(target.name)).hexdigest()[:16]}"
+
+
+def _try_lock(fd, wait_s: float = 0.0) -> bool:
+    """An exclusive flock on ``fd``, retried for ``wait_s`` seconds; whether it was taken."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.05)
+
+
+def remove_stale(parent, held=()) -> list:
+    """Delete, in directory ``parent``, what killed runs left there: build directories
+    (``.ehd-new-*`` holding this project's marker) whose target's lock is free, so the run
+    that made them is dead, and the free lock files (``.ehd-lock-*``). A directory or lock
+    that a live run holds is left alone, as is anything without the marker (not ours).
+    ``held``: lock files this process holds (an OutputDir's own: build directories for its
+    target are a killed earlier run's, since no other run can hold that lock). Returns the
+    paths removed."""
+    parent = Path(parent)
+    removed = []
+    try:
+        names = os.listdir(parent)
+    except OSError:
+        return removed
+    for name in sorted(names):
+        p = parent / name
+        if name.startswith(".ehd-new-"):
+            try:
+                stamp = json.loads((p / MARKER).read_text(encoding="utf-8"))
+                target = Path(stamp["target"])
+            except (OSError, ValueError, KeyError, TypeError):
+                continue  # no marker (not ours, or a run that is just making it): left alone
+            if target.parent != parent:
+                continue
+            if lock_path(target) in held:
+                shutil.rmtree(p, ignore_errors=True)
+                removed.append(p)
+            elif _with_free_lock(lock_path(target), lambda: shutil.rmtree(p, ignore_errors=True)):
+                removed.append(p)
+        elif name.startswith(".ehd-lock-") and p not in held:
+            if _with_free_lock(p, None):
+                removed.append(p)
+    return removed
+
+
+def _with_free_lock(path: Path, action) -> bool:
+    """If the lock file ``path`` is free (or missing): run ``action`` holding it, then delete
+    the lock file; True. False if a live run holds it."""
+    try:
+        fd = os.open(path, os.O_RDWR)
+    except FileNotFoundError:
+        if action is not None:
+            action()
+        return True
+    except OSError:
+        return False
+    try:
+        if not _try_lock(fd):
+            return False
+        try:
+            if os.stat(path).st_ino != os.fstat(fd).st_ino:
+                return False  # replaced meanwhile: somebody else's now
+        except FileNotFoundError:
+            pass
+        if action is not None:
+            action()
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+        return True
+    finally:
+        os.close(fd)
+
+
 class OutputDir:
     """One run's output directory, built beside ``target`` and swapped in whole.
 
@@ -208,12 +355,12 @@ class OutputDir:
     """
 
     def __init__(self, target, tool: str, what: str = "--out", keep: tuple = ()):
-        self.target = check_output_dir(target, what)
+        self.target = check_output_dir(target, what, tool)
         self.tool, self.what = tool, what
         self.keep = tuple(keep)
         self.tmp: Path | None = None
         self._lock_fd = None
-        self._lock_path = self.target.parent / f".ehd-lock-{hashlib.sha1(os.fsencode(self.target.name)).hexdigest()[:16]}"
+        self._lock_path = lock_path(self.target)
         self.committed = False
 
     # -- lock
@@ -229,9 +376,7 @@ class OutputDir:
             except OSError as exc:
                 raise OutputError(f"{self.what} {self.target}: cannot make a lock file in {parent}: "
                                   f"{_why(exc)}") from None
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
+            if not _try_lock(fd, LOCK_WAIT_S):
                 os.close(fd)
                 raise OutputError(f"{self.what} {self.target}: another run is writing this directory now "
                                   f"(it holds {self._lock_path}); wait for it or choose another directory") from None
@@ -258,33 +403,25 @@ class OutputDir:
     def __enter__(self) -> "OutputDir":
         self._lock()
         try:
-            check_output_dir(self.target, self.what)  # again, under the lock
-            self._remove_stale()
+            check_output_dir(self.target, self.what, self.tool)  # again, under the lock
+            remove_stale(self.target.parent, held=(self._lock_path,))
             self.tmp = Path(tempfile.mkdtemp(prefix=".ehd-new-", dir=self.target.parent))
             self.tmp.chmod(0o755)
             stamp = dict(tool=self.tool, target=str(self.target), pid=os.getpid(),
                          started=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+            _OPEN.add(self)
             (self.tmp / MARKER).write_text(json_text(stamp), encoding="utf-8")
         except OSError as exc:
+            self.abort()
             self._unlock()
+            _OPEN.discard(self)
             raise OutputError(f"{self.what} {self.target}: cannot make a directory beside it: {_why(exc)}") from None
         except BaseException:
+            self.abort()
             self._unlock()
+            _OPEN.discard(self)
             raise
         return self
-
-    def _remove_stale(self):
-        """Delete the build directories that an earlier, killed run into the same target
-        left beside it (they hold the marker naming this target). We hold the target's
-        lock, so no other run is building into it now."""
-        for p in self.target.parent.glob(".ehd-new-*"):
-            try:
-                stamp = json.loads((p / MARKER).read_text(encoding="utf-8"))
-            except (OSError, ValueError):
-                continue
-            if stamp.get("target") != str(self.target):
-                continue
-            shutil.rmtree(p, ignore_errors=True)
 
     def commit(self) -> Path:
         """Swap the complete new directory in; the previous output (ours) is deleted."""
@@ -292,7 +429,7 @@ class OutputDir:
             return self.target
         t, new = self.target, self.tmp
         if t.exists() or t.is_symlink():
-            check_output_dir(t, self.what)  # still ours or empty: nobody put files there meanwhile
+            check_output_dir(t, self.what, self.tool)  # still ours or empty: nobody put files there meanwhile
             for name in self.keep:
                 src = t / name
                 if (src.exists() or src.is_symlink()) and not (new / name).exists():
@@ -325,4 +462,5 @@ class OutputDir:
                 self.abort()
         finally:
             self._unlock()
+            _OPEN.discard(self)
         return False

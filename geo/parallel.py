@@ -19,6 +19,19 @@ next collective call for ever. Two tools prevent that:
   exit code; any other exception, which may have happened on this rank
   alone, prints where it happened and calls ``MPI_Abort`` so every rank ends
   within seconds with a non-zero status.
+
+Signals. SIGTERM (mpirun passes Ctrl-C and its own kill on as SIGTERM) and
+SIGINT unwind the run from wherever Python is (:class:`Terminated`,
+KeyboardInterrupt), so every ``finally`` runs and the run's build directory
+goes; the exit status is 128 + the signal's number. A Python signal handler
+runs only between bytecodes, so a long call into a library (gmsh meshing,
+a factorisation) would hold it off for as long as the call lasts: a watcher
+thread, woken by the signal through :func:`signal.set_wakeup_fd`, gives the
+run :data:`GRACE_S` seconds to unwind, then says where the main thread is,
+deletes this process's build directories and locks
+(:func:`ehd_reduced._io.emergency_cleanup`) and ends the process with
+``os._exit``. It needs the GIL, which gmsh (ctypes), LAPACK and PETSc's
+solves release; mpirun ends the other ranks when one exits.
 """
 from __future__ import annotations
 
@@ -44,7 +57,74 @@ class Terminated(BaseException):
 
 
 def _on_sigterm(signum, frame):
-    raise Terminated(f"terminated by signal {signum}")
+    raise Terminated(f"stopped by {signal.Signals(signum).name}")
+
+
+#: seconds a signalled run has to unwind before the watcher ends the process
+GRACE_S = 5.0
+
+
+class _Watcher:
+    """The thread that ends a signalled run stuck in a library call (module docstring)."""
+
+    def __init__(self, prog: str, grace: float = GRACE_S):
+        import os
+        self.prog, self.grace = prog, grace
+        self.done = threading.Event()
+        self.r, self.w = os.pipe()
+        os.set_blocking(self.w, False)
+        self.old_fd = signal.set_wakeup_fd(self.w, warn_on_full_buffer=False)
+        self.thread = threading.Thread(target=self._watch, name="ehd-signal-watcher", daemon=True)
+        self.thread.start()
+
+    def _watch(self):
+        import os
+        while True:
+            try:
+                data = os.read(self.r, 64)
+            except OSError:
+                return
+            if not data or self.done.is_set():
+                return
+            sig = next((b for b in data if b in (signal.SIGINT, signal.SIGTERM)), None)
+            if sig is None:
+                continue
+            if self.done.wait(self.grace):
+                return
+            self._end(sig)
+
+    def _end(self, sig):
+        import os
+        from ehd_reduced._io import emergency_cleanup
+        where = ""
+        frame = sys._current_frames().get(threading.main_thread().ident)
+        if frame is not None:
+            code = frame.f_code
+            where = f" (the main thread was in {code.co_name} at {code.co_filename}:{frame.f_lineno}, a library call)"
+        removed = emergency_cleanup()
+        kept = f"; removed its build directory {', '.join(map(str, removed))}" if removed else ""
+        name = signal.Signals(sig).name
+        try:
+            print(f"{self.prog}: stopped by {name}: the run did not unwind within {self.grace:g} s{where}; "
+                  f"ended it{kept}; nothing of this run was kept", file=sys.stderr, flush=True)
+        finally:
+            os._exit(128 + sig)
+
+    def close(self):
+        import os
+        self.done.set()
+        try:
+            signal.set_wakeup_fd(self.old_fd)
+        except (ValueError, OSError):
+            pass
+        try:
+            os.write(self.w, b"\0")  # wake the thread so that it returns
+        except OSError:
+            pass
+        self.thread.join(1.0)
+        if not self.thread.is_alive():
+            os.close(self.r)
+            os.close(self.w)
 
 
 def _world():
@@ -134,8 +214,18 @@ def output_dir(comm, target, tool: str, *, code=1):
 
 def main(fn, prog: str, comm=None) -> int:
     """Run ``fn()`` (returning an exit status) as a command-line entry point under MPI."""
+    watcher = None
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _on_sigterm)
+        watcher = _Watcher(prog)
+    try:
+        return _main(fn, prog, comm)
+    finally:
+        if watcher is not None:
+            watcher.close()
+
+
+def _main(fn, prog: str, comm=None) -> int:
     try:
         return int(fn() or 0)
     except RunError as exc:
@@ -148,7 +238,9 @@ def main(fn, prog: str, comm=None) -> int:
     except (KeyboardInterrupt, Terminated) as exc:
         comm = comm or _world()
         code = 130 if isinstance(exc, KeyboardInterrupt) else 143
-        print(f"{prog}: {exc or 'interrupted'}; nothing of this run was kept", file=sys.stderr, flush=True)
+        why = str(exc) or ("stopped by SIGINT (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else "stopped")
+        print(f"{prog}: {why}; nothing of this run was kept (its build directory was removed; an earlier "
+              f"output is as it was)", file=sys.stderr, flush=True)
         if comm.size > 1:
             comm.Abort(code)
         return code

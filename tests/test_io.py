@@ -165,6 +165,95 @@ def test_after_a_killed_run_the_next_one_works_and_removes_the_killed_runs_build
     assert _listing(tmp_path) == [".ehd-new-users-own", "out"]
 
 
+def test_another_tools_output_is_refused_untouched_naming_what_it_holds(tmp_path):
+    """layer-check --out DIR, where DIR holds an hour-long design: refused, byte for byte as it was
+    (before: exit 0 and design.json, layer.step, iterations/ replaced)."""
+    out = tmp_path / "d"
+    with OutputDir(out, tool="ehd3d design") as od:
+        (od.tmp / "design.json").write_text("{}")
+        (od.tmp / "iterations").mkdir()
+        od.commit()
+    before = {q.relative_to(out): q.read_bytes() for q in out.rglob("*") if q.is_file()}
+    for tool in ("ehd3d layer-check", "ehd3d run", "geo cad"):
+        with pytest.raises(OutputError, match=r"holds the output of `ehd3d design` \(design.json, iterations\)"
+                                              rf", not of `{tool}`"):
+            OutputDir(out, tool=tool).__enter__()
+    assert {q.relative_to(out): q.read_bytes() for q in out.rglob("*") if q.is_file()} == before
+    assert _listing(tmp_path) == ["d"]
+    with OutputDir(out, tool="ehd3d design") as od:  # the same tool replaces it
+        od.commit()
+
+
+def test_a_marker_naming_no_tool_is_refused_by_a_tool(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / MARKER).write_text("{}")
+    (out / "x.csv").write_text("1")
+    with pytest.raises(OutputError, match="whose tool is not recorded"):
+        OutputDir(out, tool="ehd3d run").__enter__()
+    assert _listing(out) == [MARKER, "x.csv"]
+
+
+def test_a_mount_point_is_refused_before_any_work(tmp_path, monkeypatch):
+    """An empty mount point as --out passed the checks and failed at the final rename (EBUSY)."""
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    real = os.path.ismount
+    monkeypatch.setattr(os.path, "ismount", lambda q: Path(q) == mnt or real(q))
+    with pytest.raises(OutputError, match="is a mount point"):
+        OutputDir(mnt, tool="test").__enter__()
+    assert _listing(tmp_path) == ["mnt"]
+
+
+def test_a_real_mount_point_is_refused(tmp_path):
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        with pytest.raises(OutputError, match="is a mount point"):
+            OutputDir(mnt, tool="test").__enter__()
+        assert _listing(tmp_path) == ["mnt"] and _listing(mnt) == []
+        _write(mnt / "results", {"a": "1"})  # a directory inside it works
+        assert _listing(mnt) == ["results"]
+    finally:
+        subprocess.run(["umount", str(mnt)], check=True)
+
+
+def test_a_killed_runs_leftovers_are_removed_by_a_run_into_another_target(tmp_path):
+    """After SIGKILL, the next run of any tool in that directory removes the dead run's build
+    directory and lock; a live run's are left alone, as is what is not ours."""
+    (tmp_path / ".ehd-new-users-own").mkdir()  # not ours (no marker): kept
+    live = _holder(tmp_path / "b")
+    dead = _holder(tmp_path / "a")
+    dead.send_signal(signal.SIGKILL)
+    dead.wait()
+    try:
+        names = _listing(tmp_path)
+        assert sum(n.startswith(".ehd-new-") for n in names) == 3 and sum(n.startswith(".ehd-lock-") for n in names) == 2
+        _write(tmp_path / "c", {"x": "1"})
+        names = _listing(tmp_path)
+        live_lock = _io.lock_path(tmp_path / "b").name
+        assert [n for n in names if n.startswith(".ehd-lock-")] == [live_lock]
+        left = [n for n in names if n.startswith(".ehd-new-") and n != ".ehd-new-users-own"]
+        assert len(left) == 1 and (tmp_path / left[0] / "partial").is_file()  # the live run's build
+        assert ".ehd-new-users-own" in names and "c" in names
+    finally:
+        live.kill()
+        live.wait()
+    _write(tmp_path / "c", {"x": "2"})  # now b's run is dead too
+    assert _listing(tmp_path) == [".ehd-new-users-own", "c"]
+
+
+def test_emergency_cleanup_removes_this_processs_build_and_lock(tmp_path):
+    od = OutputDir(tmp_path / "out", tool="test").__enter__()
+    (od.tmp / "half").write_text("x")
+    assert _io.emergency_cleanup() == [od.tmp]
+    assert _listing(tmp_path) == []
+    od.__exit__(None, None, None)
+    assert _listing(tmp_path) == []
+
+
 def test_files_are_written_atomically(tmp_path):
     _io.write_text(tmp_path / "r.json", "{}")
     with pytest.raises(RuntimeError):
