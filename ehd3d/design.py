@@ -89,11 +89,21 @@ class Plan:
                     sides=sc.boundary.layer_sides or "free")
 
 
+def _infeasible(exc, target_text, scene_file) -> ValueError:
+    """An infeasible target named as the user gave it (``--target`` or the scene's key), with
+    the reason and the miss, without the library's ``accept=`` advice (no option here)."""
+    src = f"--target {target_text!r}" if target_text is not None else f"{scene_file}: [case] target"
+    miss = "" if exc.miss is None else f"; the nearest layer misses it by {exc.miss:.3g} at x = {exc.x:.4g}"
+    why = exc.reason or str(exc)
+    return ValueError(f"{src}: no layer gives this gap under the flow: {why}{miss}")
+
+
 def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_model, width_mm, ranks,
                    memory_limit_gb, layer_sides=None) -> Plan:
     import geo
     from geo import resources
     from geo.scene import FLUID_MODELS, LAYER_SIDES, LEVELS, from_dict
+    from ehd_reduced.errors import InfeasibleTargetError
     from ehd_reduced.extended import check_layer_args
 
     if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and 1e-5 <= tolerance <= 0.5):
@@ -118,6 +128,10 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
     if layer_sides is not None:  # a system's data, fixed through the loop: written into every scene file
         tables.setdefault("boundary", {})["layer_sides"] = layer_sides
     scene = from_dict(tables, str(scene_path))
+    try:
+        scene.design()  # the target's reduced design (cached): an infeasible target is named here
+    except InfeasibleTargetError as exc:
+        raise _infeasible(exc, target, scene_path) from None
     if scene.target() is None:
         raise ValueError(f"{scene_path}: [case] target: case {scene.case.name!r} is a forward case without a target "
                          f"gap; give one with --target FORMULA")
@@ -206,7 +220,7 @@ def _start(plan: Plan) -> Layer:
         else:
             des = er.inverse_b(plan.target, sc.design().b_over_H_at, **common)
     except InfeasibleTargetError as exc:
-        raise ValueError(f"{plan.scene_file}: [case] target: {exc}") from None
+        raise _infeasible(exc, plan.target_text, plan.scene_file) from None
     thick = _floored(plan, des.beta * np.asarray(des.xi, dtype=float))
     layer = Layer(thick=thick, p0_bar=float(des.p0_bar), reduced_gap=np.asarray(des.gap, dtype=float))
     return _fit(plan, plan.target_x, layer)

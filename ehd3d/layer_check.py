@@ -189,6 +189,23 @@ def _png(rows, path: Path, summary):
     plt.close(fig)
 
 
+def check_memory(nx: int, ny: int, nz: int, limit_gb: float | None = None) -> float:
+    """The layer check's memory estimate (MB, :func:`geo.resources.layer_check_estimate_mb`);
+    ValueError naming the counts, the estimate and the limit if it exceeds the limit."""
+    from geo import resources
+    if limit_gb is not None and not (limit_gb > 0 and math.isfinite(limit_gb)):
+        raise ValueError(f"--memory-limit must be a positive number of GB; got {limit_gb!r}")
+    est = resources.layer_check_estimate_mb(nx, ny, nz)
+    lim, src = resources.limit_mb(limit_gb)
+    if est > lim:
+        n = 3 * (2 * nx + 1) * (2 * ny + 1) * (2 * nz + 1)
+        raise ValueError(f"--nx {nx} --ny {ny} --nz {nz} ({nx * ny * nz:.3g} Q2 cells, {n:.3g} unknowns) needs about "
+                         f"{est / 1024:.3g} GB, above the limit of {lim / 1024:.3g} GB ({src}); use fewer cells "
+                         f"(the default 80 x 4 x 28 needs about {resources.layer_check_estimate_mb(80, 4, 28) / 1024:.2g} GB) "
+                         f"or raise the limit with --memory-limit GB or {resources.ENV_LIMIT}")
+    return est
+
+
 def _count(text):
     v = int(text)
     if not 1 <= v <= 400:
@@ -205,14 +222,22 @@ def main(argv=None) -> int:
     ap.add_argument("--nz", type=_count, default=28, help="elements across the half-width (default 28)")
     ap.add_argument("--nu", type=float, default=None, help="override the layer's Poisson ratio, in [0, 0.5)")
     ap.add_argument("--no-estimate", action="store_true", help="skip the half-resolution 3D solve")
+    ap.add_argument("--memory-limit", type=float, metavar="GB",
+                    help="refuse a mesh whose memory estimate exceeds GB (default: 90 %% of this machine's "
+                         "memory, or EHD_MEMORY_LIMIT_GB)")
     args = ap.parse_args(argv)
     from ehd_reduced._io import OutputDir, OutputError
     try:
         scene, nu = _load(args.scene, args.nu)
+        est = check_memory(args.nx, args.ny, args.nz, args.memory_limit)
         out = OutputDir(Path(args.out), tool="ehd3d layer-check")
     except (ValueError, OSError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    n = 3 * (2 * args.nx + 1) * (2 * args.ny + 1) * (2 * args.nz + 1)
+    print(f"layer-check: 3D layer {args.nx} x {args.ny} x {args.nz} Q2 cells, {n} unknowns, memory estimate "
+          f"{est / 1024:.2g} GB; solving (about a minute at the default mesh on an idle 2-core machine)",
+          file=sys.stderr, flush=True)
     try:
         with out as od:
             rows, summary = check(args.scene, args.nx, args.ny, args.nz, not args.no_estimate, nu, scene=scene)
@@ -230,7 +255,10 @@ def main(argv=None) -> int:
     xm = rows[mid]
     for i in np.linspace(0, len(xm) - 1, min(len(xm), 21)).astype(int):
         print(f"{xm[i, 0]:7.3f}  {xm[i, 2]:.4f}  {xm[i, 3]:.4f}  {100 * (xm[i, 3] / xm[i, 2] - 1):+7.2f} %")
+    change = summary.get("midplane_3d_level_change")
+    change = ("not estimated (--no-estimate)" if change is None else
+              f"{100 * change:.2f} % (against half the cells)")
     print(f"largest midplane difference {100 * summary['midplane_max_rel_diff']:.2f} % at x = "
-          f"{summary['midplane_x_of_max']:.3f}; 3D level change {100 * summary.get('midplane_3d_level_change', math.nan):.2f} %; "
+          f"{summary['midplane_x_of_max']:.3f}; 3D level change {change}; "
           f"3D solve {summary['solve_3d_s']:.1f} s, reduced {summary['reduced_s']:.2f} s; wrote {Path(args.out)}")
     return 0

@@ -40,6 +40,11 @@ mesh is built, with the estimate in the message. The limit is 90 % of this
 machine's memory (or of the cgroup's limit); ``EHD_MEMORY_LIMIT_GB`` or an
 explicit ``limit_gb`` overrides it.
 
+``ehd3d layer-check`` (the layer alone, Q2 displacement, MUMPS LU, one rank):
+LAYER_CHECK_MB x (n / 1e5)^(4/3) over the base for n = 3 (2 nx + 1)(2 ny + 1)(2 nz + 1)
+unknowns (measured peaks 1.08 GB at 40 x 4 x 14 cells, 63 423 unknowns, and 4.49 GB at the
+default 80 x 4 x 28, 247 779; the estimate gives 1.07 and 5.4 GB): :func:`layer_check_estimate_mb`.
+
 :func:`auto_layer_solver` is the rule behind ``[solver] layer_solver = "auto"``.
 """
 from __future__ import annotations
@@ -57,6 +62,7 @@ LDLT3D_SOLID_MB = 1000.0
 ITER3D_KB_PER_DOF = 10.5
 LU2D_KB_PER_DOF = 2.0
 MESH_KB_PER_CELL = 2.0
+LAYER_CHECK_MB = 1600.0
 ENV_LIMIT = "EHD_MEMORY_LIMIT_GB"
 
 
@@ -131,6 +137,12 @@ def mesh_estimate_mb(scene, level=None, ranks: int = 1) -> float:
     """Peak resident memory (MB, summed over ranks) of ``geo mesh`` at ``level``."""
     d = dofs(scene, level)
     return BASE_MB_PER_RANK * ranks + MESH_KB_PER_CELL * (d["cells_fluid"] + d["cells_solid"]) / 1024.0
+
+
+def layer_check_estimate_mb(nx: int, ny: int, nz: int) -> float:
+    """Peak resident memory (MB) of ``ehd3d layer-check`` with ``nx x ny x nz`` Q2 cells."""
+    n = 3.0 * (2 * nx + 1) * (2 * ny + 1) * (2 * nz + 1)
+    return BASE_MB_PER_RANK + LAYER_CHECK_MB * (n / 1e5) ** (4.0 / 3.0)
 
 
 def machine_memory_mb() -> float:

@@ -100,7 +100,10 @@ def test_an_unreachable_target_is_refused_before_anything_is_written(tmp_path):
     """A gap below 1 everywhere needs suction: refused with where and why, exit 2, nothing made."""
     r = _design_cli(SCENE_2D, "--target", "0.5", "--level", "coarse", "--out", tmp_path / "d")
     assert r.returncode == 2, r.stderr
-    assert "[case] target" in r.stderr and "suction" in r.stderr
+    # named as given (before: blamed the scene's [case] target and advised accept=('shift',), which the
+    # command line cannot pass)
+    assert r.stderr.startswith("error: --target '0.5': no layer gives this gap") and "suction" in r.stderr
+    assert "accept" not in r.stderr and "[case]" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
 
 

@@ -63,6 +63,10 @@ def test_uniform_layer_with_free_sides_is_the_reduced_cross_section():
 @pytest.mark.parametrize("argv, needle", [
     (["scenes/fig3b-table1-2d.toml"], "needs a 3D scene"),
     (["scenes/fig3b-table1-wL.toml", "--nu", "0.5"], "--nu must lie in [0, 0.5)"),
+    # each count allowed, together 10 million cells: before, straight into the mesh (std::bad_alloc)
+    (["scenes/fig3b-table1-wL.toml", "--nx", "400", "--ny", "64", "--nz", "400"],
+     "(1.02e+07 Q2 cells, 2.48e+08 unknowns) needs about 5.25e+04 GB, above the limit"),
+    (["scenes/fig3b-table1-wL.toml", "--memory-limit", "1"], "needs about 5.43 GB, above the limit of 1 GB"),
 ])
 def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys, argv, needle):
     pytest.importorskip("dolfinx")
@@ -71,3 +75,25 @@ def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys, argv,
     assert main(["layer-check", str(ROOT / argv[0]), *argv[1:], "--out", str(out)]) == 2
     assert needle in capsys.readouterr().err
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_the_memory_estimate_bounds_the_measured_peaks():
+    """The estimate against the peaks measured on this project's machine (geo.resources): at most
+    2 % below, at most 30 % above."""
+    from geo.resources import layer_check_estimate_mb
+    for cells, measured_mb in (((40, 4, 14), 1079.0), ((80, 4, 28), 4387.0)):
+        est = layer_check_estimate_mb(*cells)
+        assert 0.98 * measured_mb <= est <= 1.3 * measured_mb, (cells, est)
+
+
+@pytest.mark.dolfinx
+def test_no_estimate_says_so_instead_of_nan(tmp_path, capsys):
+    """Before: "3D level change nan %"."""
+    pytest.importorskip("dolfinx")
+    from ehd3d.cli import main
+    out = tmp_path / "lc"
+    assert main(["layer-check", str(ROOT / "scenes/fig3b-table1-wL.toml"), "--nx", "8", "--ny", "1", "--nz", "2",
+                 "--no-estimate", "--out", str(out)]) == 0
+    text = capsys.readouterr()
+    assert "nan" not in text.out and "3D level change not estimated (--no-estimate)" in text.out
+    assert "layer-check: 3D layer 8 x 1 x 2 Q2 cells" in text.err
