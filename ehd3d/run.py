@@ -36,6 +36,8 @@ leaves a previous result as it was (or, if DIR held none, only its
 """
 from __future__ import annotations
 
+import json
+import os
 import resource
 import sys
 import time
@@ -343,7 +345,7 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit
     run's ``run.json`` (the record of why), and nothing else."""
     from mpi4py import MPI
 
-    from geo.parallel import agreed, output_dir
+    from geo.parallel import agreed, on_root, output_dir
 
     comm = MPI.COMM_WORLD if comm is None else comm
     rank = comm.rank
@@ -357,8 +359,7 @@ def run(scene_path, out_dir, level=None, comm=None, overrides=None, memory_limit
         tmp, target = out.tmp, out.target
         info = _solve(config, tmp, comm, log, times, t_start)
         converged = info["converged"]
-        if rank == 0:
-            write_json(tmp / "run.json", info, indent=1, default=float)
+        on_root(comm, write_json, tmp / "run.json", info, indent=1, default=float)
         if converged or not out.previous:
             out.commit()
         if converged:
@@ -391,6 +392,7 @@ def _solve(config: RunConfig, out: Path, comm, log, times, t_start):
                     solid_id=geo.tags.SOLID, log=log).setup()
     times["setup_s"] = time.perf_counter() - t0
     log(f"ehd3d: dofs fluid {pb.fluid.dofs}, solid {pb.solid.dofs}; interface points {pb.x_if.shape[0]}")
+    _check_space(out, _output_bytes(pb, scene), comm)  # before the solve: the outputs must fit on the disk
     # start from the reduced model (same xi, b, p0_bar)
     t0 = time.perf_counter()
     red, pscale = config.reduced()
@@ -521,6 +523,7 @@ def _extended(config, info):
 
 
 def _write_outputs(scene, pb, result, red, out: Path, info, comm, exts=(None, None)):
+    from geo.parallel import agreed, on_root
     ext, ext_span = exts
     H = pb.phys.H
     kL = scene.kappa * pb.phys.L
@@ -563,30 +566,74 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, exts=(None, No
     # undeformed positions): comparisons on a grid fixed in space read these
     cols.append("x_deformed")
     vals.append(((x_if[mid, 0] + d_if[mid, 0]) / kL)[order])
-    if comm.rank == 0:
-        _csv(out / "gap_midplane.csv", cols, vals)
+    on_root(comm, _csv, out / "gap_midplane.csv", cols, vals)
     if pb.tdim == 3 and scene.output.spanwise:
         xs0 = x_if[np.argmin(np.abs(x_if[:, 0])), 0]
         col = np.abs(x_if[:, 0] - xs0) < 1e-9
         zs = x_if[col, 2] / pb.phys.L
         o = np.argsort(zs)
         zd = (x_if[col, 2] + d_if[col, 2]) / pb.phys.L
-        if comm.rank == 0:
-            _csv(out / "gap_spanwise.csv", ["z", "gap_3d", "z_deformed"], [zs[o], gap[col][o], zd[o]])
+        on_root(comm, _csv, out / "gap_spanwise.csv", ["z", "gap_3d", "z_deformed"], [zs[o], gap[col][o], zd[o]])
         info["spanwise_at_x_mm"] = float(xs0)
     if scene.output.fields:
         _write_fields(pb, out, comm)
-    if scene.output.png and comm.rank == 0:
-        _gap_png(out / "gap.png", xm, gm, gr, scene, info, ge, None if target is None else gt, gs)
     if scene.output.png:
-        _layer_png(pb, out / "layer.png", comm)
+        on_root(comm, _writing, out / "gap.png", _gap_png, out / "gap.png", xm, gm, gr, scene, info, ge,
+                None if target is None else gt, gs)
+        agreed(comm, _writing, out / "layer.png", _layer_png, pb, out / "layer.png", comm)  # gathers; rank 0 draws
+
+
+def _writing(path, fn, *args):
+    """``fn(*args)``, an OSError from it naming ``path`` if it names no file (PIL's, VTK's)."""
+    try:
+        return fn(*args)
+    except OSError as exc:
+        if not exc.filename:
+            exc.filename = str(path)
+        raise
+
+
+#: bytes per unknown of the VTX field files (measured 7.2 on fig3b-table1-wL coarse, lubrication film
+#: and layer; twice that for margin) and the pictures, CSVs and run.json together (about 0.2 MB)
+FIELD_BYTES_PER_DOF, OTHER_OUTPUT_BYTES = 16, 2 * 2**20
+
+
+def _output_bytes(pb, scene) -> int:
+    """The size of a run's outputs, estimated from its unknowns (an upper bound)."""
+    fields = FIELD_BYTES_PER_DOF * (pb.fluid.dofs + pb.solid.dofs) if scene.output.fields else 0
+    return int(fields + OTHER_OUTPUT_BYTES)
+
+
+def _check_space(out: Path, need: int, comm):
+    """RunError (exit 1, on every rank) if the file system of the build directory ``out`` has less
+    free space than ``need`` bytes: a full disk inside ADIOS2's writer ends the process in C++
+    (std::terminate, exit 134) with no message, so it is checked before the solve."""
+    from geo.parallel import on_root
+
+    def free():
+        st = os.statvfs(out)
+        return st.f_bavail * st.f_frsize
+    have = on_root(comm, free)
+    if have < need:
+        from geo.parallel import RunError
+        target = _target_of(out)
+        raise RunError(f"{target}: not enough free space for this run's outputs: about {need / 2**20:.3g} MB needed, "
+                       f"{have / 2**20:.3g} MB free on its file system; free some space, choose another --out, or "
+                       f"leave the field files out (--no-fields); nothing was written, {target} is as it was", code=1)
+
+
+def _target_of(build: Path) -> Path:
+    """The output directory that the build directory ``build`` will become (its marker)."""
+    try:
+        return Path(json.loads((Path(build) / ".ehd-output").read_text())["target"])
+    except (OSError, ValueError, KeyError):
+        return Path(build)
 
 
 def _write_fields(pb, out: Path, comm):
+    from geo.parallel import on_root
     fields = out / "fields"
-    if comm.rank == 0:
-        fields.mkdir()
-    comm.barrier()
+    on_root(comm, fields.mkdir)
     gdim = pb.gdim
     fl = pb.fluid
     if pb.phys.fluid_model == "lubrication":

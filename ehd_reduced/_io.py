@@ -227,6 +227,33 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
+def describe_os_error(exc: OSError) -> str:
+    """One line for an OSError met while writing: the path (a file in a build directory
+    named by where it would have gone: ``DIR/gap.png``, not ``.ehd-new-x/gap.png``) and the
+    reason, e.g. ``results/run/gap.png: No space left on device (nothing of this run was
+    kept; results/run is as it was)``."""
+    name = exc.filename
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if not name:
+        return reason
+    path = Path(os.fsdecode(name))
+    for i, part in enumerate(path.parts):
+        if part.startswith(".ehd-new-") or part.startswith(".ehd-tmp-"):
+            build = Path(*path.parts[:i + 1])
+            try:
+                target = Path(json.loads((build / MARKER).read_text(encoding="utf-8"))["target"])
+            except (OSError, ValueError, KeyError, TypeError):
+                if part.startswith(".ehd-tmp-"):  # a file written atomically beside its final name
+                    stem = Path(*path.parts[:i])
+                    return f"{stem}: {reason} (while writing a file there; nothing half-written was left)"
+                continue
+            rest = list(path.parts[i + 1:])
+            cut = next((k for k, q in enumerate(rest) if q.startswith(".ehd-tmp-")), None)
+            shown = target.joinpath(*rest[:cut])  # a file written under a temporary name: its directory
+            return f"{shown}: {reason} (nothing of this run was kept; {target} is as it was)"
+    return f"{path}: {reason}"
+
+
 #: the OutputDirs open in this process (for :func:`emergency_cleanup`)
 _OPEN: set = set()
 

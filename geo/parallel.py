@@ -133,6 +133,15 @@ def _world():
     return MPI.COMM_WORLD
 
 
+def _message(exc: BaseException) -> str:
+    """The one-line message of an exception: an OSError names its path (as the output would be
+    named, not its build directory) and the reason."""
+    if isinstance(exc, OSError):
+        from ehd_reduced._io import describe_os_error
+        return describe_os_error(exc)
+    return str(exc)
+
+
 def agreed(comm, fn, *args, code=1, catch=(ValueError, OSError, RunError), **kwargs):
     """``fn(*args, **kwargs)`` on every rank; if it raised ``catch`` on any rank,
     every rank raises RunError(message, code) (a RunError keeps its own code)."""
@@ -141,7 +150,7 @@ def agreed(comm, fn, *args, code=1, catch=(ValueError, OSError, RunError), **kwa
     try:
         value = fn(*args, **kwargs)
     except catch as exc:
-        err = (exc.code if isinstance(exc, RunError) else code, str(exc))
+        err = (exc.code if isinstance(exc, RunError) else code, _message(exc))
     errs = comm.allgather(err)
     first = next((e for e in errs if e is not None), None)
     if first is not None:
@@ -158,7 +167,7 @@ def on_root(comm, fn, *args, code=1, catch=(ValueError, OSError, RunError), **kw
         try:
             msg = ("ok", fn(*args, **kwargs))
         except catch as exc:
-            msg = ("error", (exc.code if isinstance(exc, RunError) else code, str(exc)))
+            msg = ("error", (exc.code if isinstance(exc, RunError) else code, _message(exc)))
     msg = comm.bcast(msg, root=0)
     if msg[0] == "error":
         raise RunError(msg[1][1], msg[1][0])
@@ -235,6 +244,13 @@ def _main(fn, prog: str, comm=None) -> int:
         return exc.code
     except SystemExit:
         raise
+    except OSError as exc:  # a write that failed (disk full, permissions), on this rank
+        comm = comm or _world()
+        where = f" on rank {comm.rank} of {comm.size}" if comm.size > 1 else ""
+        print(f"{prog}: error{where}: {_message(exc)}", file=sys.stderr, flush=True)
+        if comm.size > 1:
+            comm.Abort(1)
+        return 1
     except (KeyboardInterrupt, Terminated) as exc:
         comm = comm or _world()
         code = 130 if isinstance(exc, KeyboardInterrupt) else 143

@@ -103,6 +103,56 @@ def test_outputs_that_cannot_be_used_are_one_line_errors(tmp_path, capsys, monke
     assert (tmp_path / "mine.txt").read_text() == "user's"
 
 
+@pytest.fixture
+def small_disk(tmp_path, request):
+    """A small tmpfs, 1 MB unless the test's parameter says (root in the environment's own mount
+    namespace; skipped where it cannot mount)."""
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    size = getattr(request, "param", "1m")
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)],
+                      capture_output=True).returncode:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    yield mnt
+    subprocess.run(["umount", str(mnt)], check=True)
+
+
+@pytest.mark.parametrize("small_disk", ["64k"], indirect=True)
+def test_a_disk_too_small_for_the_fields_is_refused_before_the_solve(small_disk):
+    """Before: ADIOS2's writer met the full disk and ended the process in C++ (std::terminate,
+    exit 134, no message). Now: one line naming the output, the need and the free space, exit 1,
+    before the coupled solve; nothing left on the disk."""
+    out = small_disk / "run"
+    r = _ehd3d("run", SCENE_2D, "--level", "coarse", "--out", out)
+    assert r.returncode == 1, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {out}: not enough free space for this run's outputs")
+    assert "MB free" in lines[0] and "--no-fields" in lines[0]
+    assert "coupling" not in r.stdout  # refused before the solve
+    assert list(small_disk.iterdir()) == []
+
+
+def test_a_disk_that_fills_while_writing_is_one_line_and_keeps_the_previous_output(small_disk, previous,
+                                                                                     monkeypatch, capsys):
+    """Before (--no-fields): a PIL traceback. A full disk met while writing (the space check
+    disabled here, so that the disk fills): one line naming the file as the output would be named
+    and the reason, exit 1; the previous output byte for byte; no build directory or lock."""
+    import shutil
+
+    import ehd3d.run
+    from ehd3d.cli import main
+    out = small_disk / "result"
+    shutil.copytree(previous[0], out)
+    (small_disk / "ballast").write_bytes(b"x" * (1024 * 1024 - sum(len(b) for b in previous[1].values()) - 120_000))
+    monkeypatch.setattr(ehd3d.run, "_check_space", lambda *a: None, raising=False)
+    assert main(["run", str(SCENE_2D), "--level", "coarse", "--out", str(out), "--no-fields"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left on device" in err[0] and f"{out}" in err[0], err
+    assert ".ehd-new-" not in err[0] and f"{out} is as it was" in err[0]
+    assert _snapshot(out) == previous[1]
+    assert sorted(q.name for q in small_disk.iterdir()) == ["ballast", "result"]
+
+
 def test_an_infeasible_target_in_a_scene_stops_before_meshing(tmp_path, capsys):
     from ehd3d.cli import main
     scene = tmp_path / "flat.toml"
