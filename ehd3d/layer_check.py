@@ -214,6 +214,12 @@ def _count(text):
 
 
 def main(argv=None) -> int:
+    """The command line (SIGTERM/SIGINT unwind it and remove its build directory: geo.parallel.main)."""
+    from geo.parallel import main as guarded
+    return guarded(lambda: _main(argv), prog="ehd3d layer-check")
+
+
+def _main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m ehd3d layer-check", description=__doc__.split("\n\n")[0])
     ap.add_argument("scene", help="a 3D scene TOML file")
     ap.add_argument("--out", required=True, help="output directory (new, empty, or an earlier output of layer-check)")
@@ -248,6 +254,10 @@ def main(argv=None) -> int:
             od.commit()
     except (OutputError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        from ehd_reduced._io import describe_os_error
+        print(f"error: {describe_os_error(exc)}", file=sys.stderr)
         return 1
     mid = np.isclose(rows[:, 1], 0.0)
     print(f"{summary['scene']}: the layer alone, uniform pressure; u / u_Winkler at the midplane")

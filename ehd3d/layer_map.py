@@ -157,6 +157,12 @@ def plot(rows, path: Path):
 
 
 def main(argv=None) -> int:
+    """The command line (SIGTERM/SIGINT unwind it and remove its build directory: geo.parallel.main)."""
+    from geo.parallel import main as guarded
+    return guarded(lambda: _main(argv), prog="ehd3d layer-map")
+
+
+def _main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m ehd3d layer-map", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "results" / "layer-map"), help="output directory")
     ap.add_argument("--ranks", type=int, default=2, help="MPI ranks per reference run, in [1, 256]")
@@ -165,10 +171,15 @@ def main(argv=None) -> int:
     if not 1 <= args.ranks <= 256:
         print(f"error: --ranks must lie in [1, 256]; got {args.ranks}", file=sys.stderr)
         return 2
-    from ehd_reduced._io import OutputDir, OutputError
+    from ehd_reduced._io import OutputDir, OutputError, describe_os_error
     target = Path(args.out).resolve()
     try:
-        with OutputDir(target, tool="ehd3d layer-map") as od:
+        od = OutputDir(target, tool="ehd3d layer-map")
+    except OutputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        with od:
             if args.reuse and (target / "runs").is_dir():
                 import shutil
                 shutil.copytree(target / "runs", od.tmp / "runs", dirs_exist_ok=True)
@@ -182,6 +193,9 @@ def main(argv=None) -> int:
             od.commit()
     except (OutputError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"error: {describe_os_error(exc)}", file=sys.stderr)
         return 1
     print(f"layer-map: wrote {target / 'map.csv'} and {target / 'map.png'}")
     return 0

@@ -97,3 +97,25 @@ def test_no_estimate_says_so_instead_of_nan(tmp_path, capsys):
     text = capsys.readouterr()
     assert "nan" not in text.out and "3D level change not estimated (--no-estimate)" in text.out
     assert "layer-check: 3D layer 8 x 1 x 2 Q2 cells" in text.err
+
+
+@pytest.mark.dolfinx
+def test_a_design_output_is_refused_untouched(tmp_path, capsys):
+    """Before: layer-check --out DIR over an hour-long ehd3d design's output exited 0 and replaced
+    design.json, layer.step, layer.stl and iterations/ with its own files."""
+    pytest.importorskip("dolfinx")
+    from ehd3d.cli import main
+    from ehd_reduced._io import OutputDir
+    out = tmp_path / "design"
+    with OutputDir(out, tool="ehd3d design") as od:
+        for name in ("design.json", "layer.step", "layer.stl"):
+            (od.tmp / name).write_text(name)
+        (od.tmp / "iterations" / "00-coarse").mkdir(parents=True)
+        od.commit()
+    before = {q.relative_to(out): q.read_bytes() for q in out.rglob("*") if q.is_file()}
+    assert main(["layer-check", str(ROOT / "scenes/fig3b-table1-wL.toml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds the output of `ehd3d design` (design.json, iterations, layer.step, layer.stl)" \
+        in err[0] and "not of `ehd3d layer-check`" in err[0]
+    assert {q.relative_to(out): q.read_bytes() for q in out.rglob("*") if q.is_file()} == before
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["design"]
