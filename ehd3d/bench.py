@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from ehd_reduced import cmdline
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -114,7 +115,7 @@ def table(rows, scene, ranks=None):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m ehd3d bench", description=__doc__.split("\n\n")[0])
+    ap = cmdline.ArgumentParser(prog="python3 -m ehd3d bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scene", default=str(ROOT / "scenes" / "fig3b-table1-wL.toml"))
     from geo.scene import LEVELS
 
@@ -141,7 +142,7 @@ def main(argv=None) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
     except (ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        cmdline.error(exc)
         return 2
     extra = [] if args.fluid_model is None else ["--fluid-model", args.fluid_model]
     rows = run_levels(args.scene, args.levels, args.ranks, out, tuple(args.layer_solvers or (None,)), extra)

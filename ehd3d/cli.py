@@ -11,10 +11,12 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ehd_reduced import cmdline
+
 
 def build_parser() -> argparse.ArgumentParser:
     from geo.scene import LAYER_ENDS, LAYER_SIDES, LAYER_SOLVERS, LEVELS
-    ap = argparse.ArgumentParser(prog="python -m ehd3d", description=__doc__.split("\n\n")[0])
+    ap = cmdline.ArgumentParser(prog="python -m ehd3d", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="solve one scene and write its outputs")
     r.add_argument("scene", help="scene TOML file")

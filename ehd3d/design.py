@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from ehd_reduced import cmdline
 
 DEFAULT_TOLERANCE = 0.005
 DEFAULT_MAX_ITERATIONS = 8
@@ -558,7 +559,7 @@ def _gap_png(path: Path, plan: Plan, final: dict, start: dict | None, T: np.ndar
 # ------------------------------------------------------------------ command line
 def build_parser() -> argparse.ArgumentParser:
     from geo.scene import FLUID_MODELS, LAYER_SIDES, LEVELS
-    ap = argparse.ArgumentParser(prog="python -m ehd3d design", description=__doc__.split("\n\n")[0])
+    ap = cmdline.ArgumentParser(prog="python -m ehd3d design", description=__doc__.split("\n\n")[0])
     ap.add_argument("scene", help="scene TOML file (its case and target; no [layer])")
     ap.add_argument("--out", required=True, help="output directory (new, empty, or an earlier output of ehd3d)")
     ap.add_argument("--target", metavar="FORMULA", help="target gap(x), x in [-1/kappa, 1/kappa] (default: the case's)")

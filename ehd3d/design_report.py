@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+from ehd_reduced import cmdline
+
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_SCENES = ("fig3b-table1-2d", "fig3b-table2-2d", "fig6a-table1-2d", "fig6a-table2-2d",
                   "fig3b-table1-wL", "fig3b-table2-wL", "fig6a-table1-wL", "fig6a-table2-wL",
@@ -39,7 +41,7 @@ def _scene(name: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m ehd3d design-report", description=__doc__.split("\n\n")[0])
+    ap = cmdline.ArgumentParser(prog="python -m ehd3d design-report", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="results/design", help="output directory (default %(default)s)")
     ap.add_argument("--scenes", nargs="+", default=list(DEFAULT_SCENES), metavar="NAME",
                     help="scene names under scenes/, NAME-sides-clamped for the scene with bonded layer sides "

@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from ehd_reduced import cmdline
 
 
 def solve_3d(delta, kappa, nu, W, ends="rollers", sides="free", nx=80, ny=4, nz=28):
@@ -220,7 +221,7 @@ def main(argv=None) -> int:
 
 
 def _main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m ehd3d layer-check", description=__doc__.split("\n\n")[0])
+    ap = cmdline.ArgumentParser(prog="python3 -m ehd3d layer-check", description=__doc__.split("\n\n")[0])
     ap.add_argument("scene", help="a 3D scene TOML file")
     ap.add_argument("--out", required=True, help="output directory (new, empty, or an earlier output of layer-check)")
     ap.add_argument("--nx", type=_count, default=80, help="elements along 2L (default 80)")
@@ -238,7 +239,7 @@ def _main(argv=None) -> int:
         est = check_memory(args.nx, args.ny, args.nz, args.memory_limit)
         out = OutputDir(Path(args.out), tool="ehd3d layer-check")
     except (ValueError, OSError, OutputError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        cmdline.error(exc)
         return 2
     n = 3 * (2 * args.nx + 1) * (2 * args.ny + 1) * (2 * args.nz + 1)
     print(f"layer-check: 3D layer {args.nx} x {args.ny} x {args.nz} Q2 cells, {n} unknowns, memory estimate "
@@ -253,11 +254,11 @@ def _main(argv=None) -> int:
             _png(rows, od.tmp / "layer_check.png", summary)
             od.commit()
     except (OutputError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        cmdline.error(exc)
         return 1
     except OSError as exc:
         from ehd_reduced._io import describe_os_error
-        print(f"error: {describe_os_error(exc)}", file=sys.stderr)
+        cmdline.error(describe_os_error(exc))
         return 1
     mid = np.isclose(rows[:, 1], 0.0)
     print(f"{summary['scene']}: the layer alone, uniform pressure; u / u_Winkler at the midplane")

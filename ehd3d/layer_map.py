@@ -29,6 +29,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from ehd_reduced import cmdline
 
 ROOT = Path(__file__).resolve().parent.parent
 NU_2D = (0.3, 0.4, 0.46, 0.49, 0.499)
@@ -163,7 +164,7 @@ def main(argv=None) -> int:
 
 
 def _main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m ehd3d layer-map", description=__doc__.split("\n\n")[0])
+    ap = cmdline.ArgumentParser(prog="python3 -m ehd3d layer-map", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "results" / "layer-map"), help="output directory")
     ap.add_argument("--ranks", type=int, default=2, help="MPI ranks per reference run, in [1, 256]")
     ap.add_argument("--reuse", action="store_true", help="keep converged reference runs of an earlier map in OUT/runs")
@@ -176,7 +177,7 @@ def _main(argv=None) -> int:
     try:
         od = OutputDir(target, tool="ehd3d layer-map")
     except OutputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        cmdline.error(exc)
         return 2
     try:
         with od:
@@ -192,10 +193,10 @@ def _main(argv=None) -> int:
             plot(rows, od.tmp / "map.png")
             od.commit()
     except (OutputError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        cmdline.error(exc)
         return 1
     except OSError as exc:
-        print(f"error: {describe_os_error(exc)}", file=sys.stderr)
+        cmdline.error(describe_os_error(exc))
         return 1
     print(f"layer-map: wrote {target / 'map.csv'} and {target / 'map.png'}")
     return 0

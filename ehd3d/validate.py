@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 from ehd_reduced._io import save_figure, write_json, write_text
+from ehd_reduced import cmdline
 
 ROOT = Path(__file__).resolve().parents[1]
 APPENDIX = tuple(f"{c}-{t}-{w}" for c in ("fig3b", "fig6a") for t in ("table1", "table2") for w in ("wL", "wL10", "2d"))
@@ -559,7 +560,7 @@ def _check(args):
 
 def main(argv=None) -> int:
     from geo.scene import LEVELS
-    ap = argparse.ArgumentParser(prog="python3 -m ehd3d validate", description=__doc__.split("\n\n")[0])
+    ap = cmdline.ArgumentParser(prog="python3 -m ehd3d validate", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", nargs="+", default=list(APPENDIX), help="scene names in scenes/ (without .toml)")
     ap.add_argument("--levels", nargs="+", default=["coarse", "medium", "fine"], choices=LEVELS,
                     help="mesh levels, coarse to fine (three or more give the observed order and GCI)")
@@ -574,7 +575,7 @@ def main(argv=None) -> int:
     try:
         scenes, target = _check(args)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        cmdline.error(exc)
         return 2
     from ehd_reduced._io import OutputDir, OutputError
     try:
@@ -588,12 +589,12 @@ def main(argv=None) -> int:
             with OutputDir(failed, tool="ehd3d validate (failed)") as fd:
                 shutil.copytree(od.tmp, fd.tmp, dirs_exist_ok=True)
                 fd.commit()
-            print(f"validate: error: {len(failures)} run(s) failed ({', '.join(failures)}); {target} is left as "
+            print(f"error: validate: {len(failures)} run(s) failed ({', '.join(failures)}); {target} is left as "
                   f"it was; this validation is in {failed} (rerun with --reuse to keep its converged runs)",
                   file=sys.stderr)
             return 1
     except OutputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        cmdline.error(exc)
         return 2
 
 

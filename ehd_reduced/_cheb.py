@@ -13,6 +13,8 @@ import numpy as np
 from numpy.polynomial import chebyshev as C
 from scipy.fft import dct
 
+from .errors import UnresolvedError
+
 
 @lru_cache(maxsize=64)
 def _ref(n: int):
@@ -141,7 +143,9 @@ class Piecewise:
 
 def adapt(fn, a: float, b: float, tol: float = 1e-14, n_max: int = 1025, depth: int = 0) -> Piecewise:
     """Chebyshev interpolants of a vectorised ``fn`` on [a, b], refined until the
-    coefficient tail is below ``tol`` (relative), splitting intervals as needed."""
+    coefficient tail is below ``tol`` (relative), splitting intervals as needed; a function
+    still unresolved after 14 halvings raises :class:`ehd_reduced.errors.UnresolvedError`
+    (a ValueError carrying the interval: a step, a kink or a singularity lies in it)."""
     n = 17
     while n <= n_max:
         vals = np.asarray(fn(points(n, a, b)), dtype=float)
@@ -151,7 +155,7 @@ def adapt(fn, a: float, b: float, tol: float = 1e-14, n_max: int = 1025, depth: 
             return Piecewise([(a, b, vals)])
         n = 2 * n - 1
     if depth >= 14:
-        raise ValueError(f"function not resolved by Chebyshev interpolation on [{a:g}, {b:g}]")
+        raise UnresolvedError(a, b)  # a ValueError with the interval (a, b)
     m = 0.5 * (a + b)
     left = adapt(fn, a, m, tol, n_max, depth + 1)
     right = adapt(fn, m, b, tol, n_max, depth + 1)

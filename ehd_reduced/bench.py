@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from . import cases, model
+from . import cases, cmdline, model
 from ._io import save_figure
 from .forward import solve
 
@@ -186,7 +186,7 @@ def _nonempty(text):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m ehd_reduced bench", description=__doc__.split("\n\n")[0])
+    ap = cmdline.ArgumentParser(prog="python -m ehd_reduced bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print the rows as JSON")
     ap.add_argument("--plot", metavar="PATH", type=_nonempty,
                     help="also write the error-against-time plot (PNG)")
@@ -198,7 +198,7 @@ def main(argv=None) -> int:
             check_output_path(args.plot, "--plot")
     except _CliError as exc:
         _error(str(exc))
-        return 1
+        return cmdline.EXIT_REFUSED
     rows, tcurve = run(quick=args.quick)
     lrows = layer_rows()
     if args.json:

@@ -15,11 +15,20 @@ Commands
     The midplane gap of the case's paper design (the Winkler inverse-B layer) under
     the chosen layer model: keys x, gap, solve_time_s, layer_model and its settings.
     ``--width`` is W / L (the channel's half-width over L; inf: the 2D slit, the
-    default), ``--sides`` the layer's side faces (ignored for inf), ``--ends`` its end
-    faces (rollers by default, as in the scenes), ``--film`` the film at finite width
-    (averaged across the span, the default, or span: its Reynolds equation over (x, z)),
-    ``--layer-3d`` the layer as one 3D body (with the span film),
-    ``--nu`` overrides the system's.
+    default), ``--sides`` the layer's side faces at finite width (free by default),
+    ``--ends`` its end faces (rollers by default, as in the scenes), ``--film`` the
+    film at finite width (averaged across the span, the default, or span: its
+    Reynolds equation over (x, z); about a second), ``--layer-3d`` the layer as one
+    3D body (with the span film; about 8 s on an idle 2-core machine, several times
+    that under load), ``--nu`` overrides the system's (with the Winkler layer too:
+    phi0 goes as 1 / (lambda + 2G)).
+
+Layer options that do not apply are refused (exit 2), never ignored: --width,
+--sides, --ends, --film and --layer-3d with the Winkler layer (and --nu in
+``design`` with it); --sides, --film and --layer-3d at --width inf (the slit);
+--film span with --sides rollers without --layer-3d (plane strain across the
+span: the film is uniform across it); --film averaged with --layer-3d (the 3D
+layer's film is the span film).
 ``solve --xi EXPR --b EXPR --phi0 F --p0-bar F [--gamma F] [--kappa F] [--n N] [--method M] [--json] [-o FILE]``
     The forward problem for a layer profile xi(x) and slip b/H(x) given as
     formulas in x (numbers, ``x``, ``+ - * / **``, ``pi``, ``e`` and the
@@ -31,15 +40,24 @@ Commands
 ``bench [ARGS ...]``
     Hand ARGS to ``ehd_reduced.bench.main`` (imported only when asked for).
 
-Exit codes: 0 success; 1 the library refused the request or an output
-cannot be written (one line ``error: ...`` on stderr, no traceback: a
-parameter out of range, a channel that closes, a solver that does not
-converge, an infeasible target, a request above the memory limit, an output
-path that is too long, not writable or under a regular file: the message
-names the path); 2 bad command-line arguments (argparse's message names the
-argument). Output paths (``-o``, ``--out``, ``bench --plot``) are checked
-before anything is computed; files are written to a temporary name in the
-target directory and renamed into place.
+Exit codes (:mod:`ehd_reduced.cmdline`, the convention of the project's command
+lines): 0 success; 2 the request was refused before anything ran (a bad
+argument, value or choice, a missing or unknown option, an option that does not
+apply, a parameter the library refuses, a request above the memory limit, an
+output path that is too long, not writable or under a regular file); 1 it ran
+and failed (a solver that does not converge, a channel that closes, a target no
+layer can meet, out of memory, a write that fails, matplotlib missing for
+``figures``); 130 on Ctrl-C. Refusals and failures print exactly one line
+``error: ...`` on stderr and no traceback: a refusal names the option or
+parameter, the value and the allowed range or choices (argparse's usage block
+is not printed), a failure says where and why. Negative numbers are values in
+any spelling (``--p0-bar -1e9``). Output paths (``-o``, ``--out``, ``bench
+--plot``) are checked before anything is computed; files are written to a
+temporary name in the target directory and renamed into place.
+
+Progress: work that takes more than a few seconds prints short lines on stderr
+(never on stdout, which holds ``--json``): ``predict --layer-3d`` at once (its
+3D layer's cells and dofs, factorisation time, film steps), any command after 5 s.
 """
 from __future__ import annotations
 
@@ -55,9 +73,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cases, memory
+from . import cases, cmdline, memory
 from ._io import json_text, jsonable, write_text
-from .errors import ConvergenceError
+from .cmdline import Failed, Progress, Refused
+from .errors import MemoryLimitError
 from .formula import FUNCTIONS, Formula
 from .forward import METHODS
 
@@ -88,9 +107,9 @@ def _finite_float(text):
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number; got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be a finite number; got {text!r}") from None
     if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite; got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a finite number; got {text!r}")
     return v
 
 
@@ -113,8 +132,8 @@ def write_atomic(path, text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file in the same directory and os.replace."""
     try:
         return write_text(path, text)
-    except OSError as exc:
-        raise _CliError(f"cannot write {path}: {_os_reason(exc, path)}") from None
+    except OSError as exc:  # it ran: a disk that fills, a directory removed meanwhile
+        raise Failed(f"cannot write {path}: {_os_reason(exc, path)}") from None
 
 
 def _existing_ancestor(p: Path) -> Path:
@@ -143,10 +162,10 @@ def check_output_path(path, what: str, kind: str = "file") -> Path:
     a name longer than the file system allows, a parent that is a regular file, a
     directory where a file is wanted (or a file where a directory is), a parent
     without write permission. Nothing is left behind (a probe file in the nearest
-    existing directory is removed at once). Raises _CliError naming it."""
+    existing directory is removed at once). Raises cmdline.Refused naming it."""
     raw = str(path)
     if not raw.strip():
-        raise _CliError(f"{what}: empty path")
+        raise Refused(f"{what}: empty path")
     p = Path(os.path.abspath(os.path.expanduser(raw)))
     anc = _existing_ancestor(p)
     try:
@@ -156,28 +175,28 @@ def check_output_path(path, what: str, kind: str = "file") -> Path:
         name_max, path_max = 255, 4096
     for part in p.parts[1:]:
         if len(os.fsencode(part)) > name_max:
-            raise _CliError(f"{what} {raw}: the name {part[:40]!r}... has {len(os.fsencode(part))} bytes; this "
-                            f"file system allows at most {name_max}")
+            raise Refused(f"{what} {raw}: the name {part[:40]!r}... has {len(os.fsencode(part))} bytes; this "
+                          f"file system allows at most {name_max}")
     if len(os.fsencode(str(p))) >= path_max:
-        raise _CliError(f"{what} {raw}: the path has {len(os.fsencode(str(p)))} bytes; at most {path_max - 1} allowed")
+        raise Refused(f"{what} {raw}: the path has {len(os.fsencode(str(p)))} bytes; at most {path_max - 1} allowed")
     if anc == p:  # the path itself exists
         if kind == "file" and p.is_dir():
-            raise _CliError(f"{what} {raw}: is a directory, not a file")
+            raise Refused(f"{what} {raw}: is a directory, not a file")
         if kind == "dir" and not p.is_dir():
-            raise _CliError(f"{what} {raw}: exists and is not a directory")
+            raise Refused(f"{what} {raw}: exists and is not a directory")
         where = p if kind == "dir" else p.parent
     else:
         if not anc.is_dir():
-            raise _CliError(f"{what} {raw}: {anc} is not a directory")
+            raise Refused(f"{what} {raw}: {anc} is not a directory")
         where = anc
     if not os.access(where, os.W_OK | os.X_OK):
-        raise _CliError(f"{what} {raw}: no permission to write in {where}")
+        raise Refused(f"{what} {raw}: no permission to write in {where}")
     # access() says yes to root everywhere; a probe file (removed at once) asks the file system
     import tempfile
     try:
         fd, probe = tempfile.mkstemp(dir=where, prefix=".ehd-probe-")
     except OSError as exc:
-        raise _CliError(f"{what} {raw}: no permission to write in {where} ({exc.strerror})") from None
+        raise Refused(f"{what} {raw}: no permission to write in {where} ({exc.strerror})") from None
     os.close(fd)
     os.unlink(probe)
     return p
@@ -203,16 +222,19 @@ def _extremes(label, x, y, fmt="{:.4g}"):
 
 # ------------------------------------------------------------ commands
 def _cmd_design(args) -> int:
+    _check_layer_options(args)
+    if args.layer_model == "extended" and args.n is not None:
+        raise Refused(f"--n {args.n}: the extended design runs on the case's 1001-point grid (--n applies to "
+                      "--layer-model winkler only)")
     if args.output is not None:
         check_output_path(args.output, "-o")
     if args.layer_model == "extended":
-        if args.n is not None:
-            raise _CliError("--n: the extended design runs on the case's 1001-point grid")
         return _design_extended(args)
     if args.n is not None:  # the grid itself is allocated here, so check before it is
         memory.check(f"design --case {args.case} on {args.n} points", memory.estimate_inverse("B", args.n))
     x = None if args.n is None else np.linspace(-1.0 / cases.KAPPA, 1.0 / cases.KAPPA, args.n)
-    res = cases.run(args.case, args.system, x=x)
+    with Progress(f"design: case {args.case}", after=_PROGRESS_AFTER, every=_PROGRESS_EVERY):
+        res = cases.run(args.case, args.system, x=x)
     d = res.to_dict()
     err = None if res.gap_target is None else float(np.max(np.abs(res.gap - res.gap_target)))
     d.update(target_error=err, paper_caption=cases.CAPTIONS[args.case], method=res.forward.method,
@@ -246,15 +268,65 @@ def _width_arg(text):
     return v
 
 
+_PROGRESS_AFTER, _PROGRESS_EVERY = 5.0, 10.0  # a command that runs longer than 5 s says so, then every 10 s
+_LAYER_OPTIONS = (("width", "--width"), ("sides", "--sides"), ("ends", "--ends"), ("film", "--film"),
+                  ("layer_3d", "--layer-3d"), ("nu", "--nu"))
+_LAYER_3D_CELLS = (40, 2, 14)  # ehd_reduced.extended's default for layer_3d=True
+# python -m ehd_reduced predict --case fig6a --system table2 --layer-model extended --width 1 --layer-3d: 9.1, 8.5,
+# 7.0 s (the solve 7.5, 7.0, 5.6 s) on the project's 2-core machine, idle (load 0.5-0.9); with --film span instead
+# of --layer-3d the command 2.4-3.0 s, its solve about 1 s. Under load (2-3 other busy processes) both took 3-20
+# times as long: the banded LAPACK calls of OpenBLAS's threads wait for each other (OPENBLAS_NUM_THREADS=1: 7-10 s)
+_LAYER_3D_TIME = "about 8 s"
+_SPAN_FILM_TIME = "about a second"
+
+
+def _given(args):
+    """The layer options given on the command line (their defaults are None)."""
+    return [flag for dest, flag in _LAYER_OPTIONS if getattr(args, dest) is not None]
+
+
+def _check_layer_options(args):
+    """Refuse a layer option that does not apply to the others (it was ignored before), naming it."""
+    given = _given(args)
+    if args.layer_model == "winkler":
+        # predict applies --nu to the Winkler layer (phi0 goes as 1 / (lambda + 2G)); design's is the paper's
+        for flag in given:
+            if flag == "--nu" and args.command == "predict":
+                continue
+            extra = " (the Winkler layer has no thickness, end or side effects)" if flag != "--nu" else \
+                " (design with the Winkler layer is the paper's, at the system's nu; predict takes --nu)"
+            raise Refused(f"{flag} applies to --layer-model extended only{extra}")
+        return
+    slit = args.width is None or not math.isfinite(args.width)
+    if slit:
+        w = "--width inf (the default)" if args.width is None else "--width inf"
+        why = {"--sides": f"{w} is the 2D slit, which has no side faces",
+               "--film": f"{w} is the 2D slit, whose film has no span to average over or solve across",
+               "--layer-3d": f"{w} is the 2D slit, whose layer is the plane-strain one already"}
+        for flag in ("--sides", "--film", "--layer-3d"):
+            if flag in given:
+                raise Refused(f"{flag} needs a finite --width: {why[flag]}")
+        return
+    if args.layer_3d and args.film == "averaged":
+        raise Refused("--film averaged does not apply with --layer-3d: the 3D layer's film is the span film "
+                      "(give --film span or no --film)")
+    if args.film == "span" and args.sides == "rollers" and not args.layer_3d:
+        raise Refused("--film span does not apply with --sides rollers: the layer on side rollers deflects in plane "
+                      "strain, uniform across the span, and so is the film (give --film averaged, no --film, or "
+                      "--sides free|clamped)")
+
+
 def _layer_settings(args, system):
+    """The extended layer's settings with the defaults filled in (as the library takes them)."""
     nu = system.nu if args.nu is None else args.nu
-    out = dict(nu=nu, ends=args.ends, width=args.width, sides=args.sides if math.isfinite(args.width) else None)
-    if math.isfinite(args.width):
-        out["film"] = args.film
+    width = math.inf if args.width is None else args.width
+    sides = "free" if args.sides is None else args.sides
+    out = dict(nu=nu, ends="rollers" if args.ends is None else args.ends, width=width,
+               sides=sides if math.isfinite(width) else None)
+    if math.isfinite(width):
+        out["film"] = "averaged" if args.film is None else args.film
         if args.layer_3d:
             out["film"], out["layer_3d"] = "span", True
-    elif args.layer_3d:
-        raise _CliError("--layer-3d needs a finite --width (the 2D slit's layer is the plane-strain one already)")
     return out
 
 
@@ -269,9 +341,43 @@ def _phi0_for_nu(phi0, system, nu):
     return phi0 * system.M / system.with_(nu=nu).M
 
 
+def _width_text(settings):
+    if settings["sides"] is None:
+        return "inf (2D slit)"
+    return (f"{settings['width']:g}, {settings['sides']} sides, film {settings['film']}"
+            + (", 3D layer" if settings.get("layer_3d") else ""))
+
+
+def _progress(command, args, settings=None):
+    """Progress lines on stderr for a command's solve: with the 3D layer at once (its cells, what
+    it does, how long it takes idle), every 5 s; anything else after 5 s, every 10 s."""
+    what = f"{command}: case {args.case}" + (" with the extended layer" if args.layer_model == "extended" else "")
+    if settings is not None and settings.get("layer_3d"):
+        nx, ny, nz = _LAYER_3D_CELLS
+        what = f"{command}: 3D layer {nx} x {ny} x {nz} cells"
+        if command == "design":  # every correction of the thickness is a new layer: factorised again
+            start = (f"case {args.case}, one 3D-layer solve per correction of the thickness (up to 30; "
+                     f"each {_LAYER_3D_TIME} on an idle machine)")
+        else:
+            start = (f"case {args.case}, assembling, factorising and solving it with the span film (and a "
+                     f"{max(4, nx // 2)} x {ny} x {max(4, nz // 2)} one for the error estimate; {_LAYER_3D_TIME} "
+                     "on an idle machine)")
+        return Progress(what, after=0.0, every=5.0, start=start)
+    return Progress(what, after=_PROGRESS_AFTER, every=_PROGRESS_EVERY)
+
+
+def _layer_3d_done(lm, wall):
+    """The last progress line of a 3D-layer solve, from its result's layer_model."""
+    l3 = lm.get("layer_3d") or {}
+    return (f"{l3.get('dofs')} dofs, built in {l3.get('build_s', float('nan')):.1f} s (factorising "
+            f"{l3.get('factor_s', float('nan')):.1f} s of it); the span film in {lm.get('span_steps')} fixed-point "
+            f"steps; {wall:.1f} s in all (with the error estimate's coarser layer)")
+
+
 def _cmd_predict(args) -> int:
     from . import params
     from .forward import solve
+    _check_layer_options(args)
     if args.output is not None:
         check_output_path(args.output, "-o")
     res = cases.run(args.case, args.system)
@@ -282,18 +388,21 @@ def _cmd_predict(args) -> int:
         kw["phi0"] = _phi0_for_nu(res.phi0, sysm, args.nu)
     settings = _layer_settings(args, sysm)
     if args.layer_model == "winkler":
-        r = solve(res.xi_at, res.b_over_H_at, **kw)
+        with _progress("predict", args):
+            r = solve(res.xi_at, res.b_over_H_at, **kw)
         settings = dict(nu=settings["nu"], note="the Winkler layer has no thickness, end or side effects")
     else:
-        r = solve(res.xi_at, res.b_over_H_at, layer="extended", beta=res.beta, **settings, **kw)
+        with _progress("predict", args, settings) as pr:
+            r = solve(res.xi_at, res.b_over_H_at, layer="extended", beta=res.beta, **settings, **kw)
+            if settings.get("layer_3d"):
+                pr.done(_layer_3d_done(r.layer_model, time.perf_counter() - t0))
     wall = time.perf_counter() - t0
     d = dict(case=res.name, system=args.system, layer_model=args.layer_model, settings=_json_settings(settings),
              x=r.x, gap=r.gap, p=r.p, solve_time_s=wall, pressure_drop=r.pressure_drop,
              beta=res.beta, phi0=kw["phi0"], p0_bar=res.p0_bar, message=r.message)
-    w = "inf (2D slit)" if not math.isfinite(args.width) else \
-        f"{args.width:g}, {args.sides} sides, film {settings.get('film')}" + (", 3D layer" if args.layer_3d else "")
     lines = [f"case {res.name} (system {args.system}), its paper design under the {args.layer_model} layer",
-             f"  nu = {settings['nu']:g}" + (f", ends {args.ends}, W / L = {w}" if args.layer_model == "extended" else ""),
+             f"  nu = {settings['nu']:g}" + (f", ends {settings['ends']}, W / L = {_width_text(settings)}"
+                                             if args.layer_model == "extended" else ""),
              _extremes("midplane gap", r.x, r.gap),
              f"  gap at the inlet {r.gap[0]:.5g}, at x = 0 {np.interp(0.0, r.x, r.gap):.5g}, at the outlet {r.gap[-1]:.5g}",
              f"  pressure drop = {r.pressure_drop:.6g}",
@@ -309,15 +418,16 @@ def _design_extended(args) -> int:
     from .extended import inverse_b_extended
     res = cases.run(args.case, args.system)
     if res.gap_target is None or args.case in ("fig4a", "fig5a"):
-        raise _CliError(f"case {args.case} has no layer design for its gap (it is a forward or slip case); "
-                        "--layer-model extended designs fig2b, fig3b, fig4b, fig5b, fig6a, fig6b")
+        raise Refused(f"--case {args.case}: it has no layer design for its gap (it is a forward or slip case); "
+                      "--layer-model extended designs fig2b, fig3b, fig4b, fig5b, fig6a, fig6b")
     sysm = params.system(args.system)
     settings = _layer_settings(args, sysm)
     start = sysm.dimensionless()
     phi0 = start.phi0 if settings["nu"] == sysm.nu else _phi0_for_nu(start.phi0, sysm, settings["nu"])
     t0 = time.perf_counter()
-    des = inverse_b_extended(res.gap_target, res.b_over_H_at, gamma=start.gamma, kappa=start.kappa, phi0=phi0,
-                             beta=start.beta, x=res.x, **settings)
+    with _progress("design", args, settings):
+        des = inverse_b_extended(res.gap_target, res.b_over_H_at, gamma=start.gamma, kappa=start.kappa, phi0=phi0,
+                                 beta=start.beta, x=res.x, **settings)
     wall = time.perf_counter() - t0
     scale = float(np.abs(des.gap_target).max())
     d = dict(case=res.name, system=args.system, layer_model="extended", settings=_json_settings(settings),
@@ -328,8 +438,7 @@ def _design_extended(args) -> int:
              b_over_H=des.b_over_H, gap=des.gap, gap_target=des.gap_target,
              paper_design=dict(beta=res.beta, p0_bar=res.p0_bar, xi=res.xi))
     lines = [f"case {res.name}: {res.title} (system {args.system}), layer designed with the extended layer model",
-             f"  nu = {settings['nu']:g}, ends {args.ends}, W / L = "
-             + ("inf (2D slit)" if settings["sides"] is None else f"{args.width:g}, {args.sides} sides, film {args.film}"),
+             f"  nu = {settings['nu']:g}, ends {settings['ends']}, W / L = {_width_text(settings)}",
              f"  beta = {des.beta:.4g} (paper's Winkler design {res.beta:.4g}), phi0 = {des.phi0:.4g}, "
              f"p0_bar = {des.p0_bar:.4g}",
              *[f"    - {s}" for s in des.regularisation],
@@ -349,8 +458,9 @@ def _cmd_solve(args) -> int:
     _validate.kappa(args.kappa)
     memory.check(f"solve(method={args.method!r}) on {args.n} points", memory.estimate_solve(args.n, args.method))
     x = np.linspace(-1.0 / args.kappa, 1.0 / args.kappa, args.n)
-    r = solve(args.xi, args.b, gamma=args.gamma, kappa=args.kappa, phi0=args.phi0, p0_bar=args.p0_bar, x=x,
-              method=args.method)
+    with Progress("solve", after=_PROGRESS_AFTER, every=_PROGRESS_EVERY):
+        r = solve(args.xi, args.b, gamma=args.gamma, kappa=args.kappa, phi0=args.phi0, p0_bar=args.p0_bar, x=x,
+                  method=args.method)
     d = dict(xi_formula=args.xi.text, b_over_H_formula=args.b.text, gamma=r.gamma, kappa=r.kappa, phi0=r.phi0,
              p0_bar=r.p0_bar, method=r.method, message=r.message,
              n_nodes=r.n_nodes, newton_iterations=r.newton_iterations, error_estimate=r.error_estimate,
@@ -372,7 +482,8 @@ def _cmd_figures(args) -> int:
     try:
         from . import plots
     except ImportError as exc:
-        raise _CliError(f"the figures need matplotlib ({exc}); install it with: pip install matplotlib") from None
+        # a valid request this installation cannot run: exit 1 (cmdline)
+        raise Failed(f"the figures need matplotlib ({exc}); install it with: pip install matplotlib") from None
     t0 = time.perf_counter()
     names = plots.FIGURES if not args.only else tuple(args.only)
     try:
@@ -381,7 +492,7 @@ def _cmd_figures(args) -> int:
     except OSError as exc:
         target = exc.filename if exc.filename and not os.path.basename(str(exc.filename)).startswith(".ehd-tmp") \
             else args.out
-        raise _CliError(f"cannot write the figures into {args.out}: {_os_reason(exc, target)}") from None
+        raise Failed(f"cannot write the figures into {args.out}: {_os_reason(exc, target)}") from None
     print(f"total {time.perf_counter() - t0:.2f} s for {len(names)} figure(s)")
     return 0
 
@@ -389,14 +500,14 @@ def _cmd_figures(args) -> int:
 def _cmd_bench(args, extra) -> int:
     name = f"{__package__}.bench"
     if name not in sys.modules and importlib.util.find_spec(name) is None:
-        raise _CliError("the benchmark module ehd_reduced.bench is not installed")
+        raise Failed("the benchmark module ehd_reduced.bench is not installed")
     bench = importlib.import_module(name)
     rc = bench.main(list(extra))
     return 0 if rc is None else int(rc)
 
 
-class _CliError(Exception):
-    """A request the command line cannot serve (printed as ``error: ...``, exit 1)."""
+# ehd_reduced.bench catches it around check_output_path (its refusal of --plot)
+_CliError = Refused
 
 
 # ------------------------------------------------------------ parser
@@ -414,20 +525,24 @@ def _layer_options(p):
     p.add_argument("--layer-model", choices=("winkler", "extended"), default="winkler",
                    help="the layer: winkler (the paper's, default) or extended (its elasticity, end and side "
                         "conditions: ehd_reduced.extended)")
-    p.add_argument("--width", type=_width_arg, default=math.inf,
-                   help="W / L, the channel's half-width over L (default inf: the 2D slit)")
-    p.add_argument("--sides", choices=("free", "clamped", "rollers"), default="free",
-                   help="the layer's side faces at finite width (default free; ignored for --width inf)")
-    p.add_argument("--ends", choices=("rollers", "free", "clamped"), default="rollers",
-                   help="the layer's end faces (default rollers, as in the scenes)")
-    p.add_argument("--layer-3d", action="store_true",
-                   help="at finite width: the layer as one 3D elastic body (Q2, 40 x 2 x 14 cells) with the span film, "
-                        "instead of the product of its plane responses (a thick layer with free sides; a few seconds)")
-    p.add_argument("--film", choices=("averaged", "span"), default="averaged",
-                   help="at finite width: averaged (default; p uniform across the span) or span (the film's "
-                        "Reynolds equation over (x, z): wide channels with bulging free sides; about a second)")
+    # the layer options default to None, so that one given where it does not apply is refused (_check_layer_options)
+    p.add_argument("--width", type=_width_arg, default=None,
+                   help="extended layer: W / L, the channel's half-width over L, > 0 or inf (default inf: the 2D slit)")
+    p.add_argument("--sides", choices=("free", "clamped", "rollers"), default=None,
+                   help="extended layer at finite width: the layer's side faces (default free)")
+    p.add_argument("--ends", choices=("rollers", "free", "clamped"), default=None,
+                   help="extended layer: its end faces (default rollers, as in the scenes)")
+    p.add_argument("--layer-3d", action="store_true", default=None,
+                   help="extended layer at finite width: the layer as one 3D elastic body (Q2, 40 x 2 x 14 cells) "
+                        "with the span film, instead of the product of its plane responses (a thick layer with free "
+                        f"sides; {_LAYER_3D_TIME} on an idle machine, progress on stderr)")
+    p.add_argument("--film", choices=("averaged", "span"), default=None,
+                   help="extended layer at finite width: averaged (default; p uniform across the span) or span (the "
+                        "film's Reynolds equation over (x, z): wide channels with bulging free sides; "
+                        f"{_SPAN_FILM_TIME} on an idle machine; not with --sides rollers, where the film is uniform "
+                        "across)")
     p.add_argument("--nu", type=_nu_arg, default=None, help="Poisson's ratio of the layer, in [0, 0.5) "
-                   "(default: the system's)")
+                   "(default: the system's; design: extended layer only)")
 
 
 def _nu_arg(text):
@@ -441,7 +556,8 @@ def _nu_arg(text):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m ehd_reduced",
+    """The parser (a cmdline.ArgumentParser: a bad argument is one line and exit 2; its sub-parsers too)."""
+    p = cmdline.ArgumentParser(prog="python -m ehd_reduced",
                                 description="Reduced EHD model of a compliant microchannel with a profiled "
                                             "soft layer (Karan et al., PRE 104, 015108, 2021).")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
@@ -492,36 +608,39 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _subparser(parser, name):
+    """The sub-parser of a command (its error() names the command's --help)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and name in action.choices:
+            return action.choices[name]
+    return parser
+
+
 def main(argv=None) -> int:
-    """Run the command line; returns the exit code (argparse exits 2 itself on bad arguments)."""
+    """Run the command line; returns the exit code (:mod:`ehd_reduced.cmdline`): 0 success,
+    2 refused before anything ran (one line ``error: ...``, argparse's errors too), 1 it ran and
+    failed (one line), 130 on Ctrl-C; ``--help`` returns 0 after printing the help."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
-    if args.command != "bench" and extra:
-        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    try:
+        args, extra = parser.parse_known_args(argv)
+        if args.command != "bench" and extra:
+            _subparser(parser, args.command).error(f"unrecognized arguments: {' '.join(extra)}")
+    except SystemExit as exc:  # argparse: --help (0) or a bad argument (2, its one line printed)
+        return exc.code if isinstance(exc.code, int) else cmdline.EXIT_REFUSED
+    return cmdline.run(_dispatch, args, extra)
+
+
+def _dispatch(args, extra) -> int:
     try:
         if args.command == "bench":
             return _cmd_bench(args, extra)
         return args.handler(args)
-    except BrokenPipeError:  # stdout closed early (`| head`): stop quietly
-        try:
-            sys.stdout = open(os.devnull, "w")
-        except OSError:
-            pass
-        return 1
-    except (ValueError, ConvergenceError, _CliError) as exc:
-        _error(str(exc))
-        return 1
-    except OSError as exc:
-        where = f"{exc.filename}: " if exc.filename else ""
-        _error(f"{where}{exc.strerror or exc}")
-        return 1
     except MemoryError as exc:
-        _error(f"out of memory ({exc or 'MemoryError'}); the estimate was below the limit of "
-               f"{memory.fmt_bytes(memory.limit())}: lower the limit ({memory.ENV}) or the grid size")
-        return 1
+        if isinstance(exc, MemoryLimitError):  # refused before anything was allocated: exit 2
+            raise
+        raise Failed(f"out of memory ({exc or 'MemoryError'}); the estimate was below the limit of "
+                     f"{memory.fmt_bytes(memory.limit())}: lower the limit ({memory.ENV}) or the grid size") from None
 
 
-def _error(msg: str) -> None:
-    """One line on stderr: ``error: ...``."""
-    print("error: " + " ".join(msg.split()), file=sys.stderr)
+_error = cmdline.error  # one line on stderr, ``error: ...`` (ehd_reduced.bench uses it)

@@ -61,6 +61,22 @@ class InfeasibleTargetError(ValueError):
                          + (f": {reason}" if reason else ""))
 
 
+class UnresolvedError(ValueError):
+    """A function that adaptive Chebyshev interpolation cannot resolve on [a, b] (a step,
+    a kink or a singularity there: :func:`ehd_reduced._cheb.adapt` split the interval down
+    to its depth limit). The inverse problems turn it into a message about the target.
+
+    Attributes
+    ----------
+    a, b : float
+        The unresolved interval (dimensionless x).
+    """
+
+    def __init__(self, a: float, b: float, message: str | None = None):
+        self.a, self.b = float(a), float(b)
+        super().__init__(message or f"function not resolved by Chebyshev interpolation on [{self.a:g}, {self.b:g}]")
+
+
 class ConvergenceError(RuntimeError):
     """A solver did not converge; the message says which and where it stopped."""
 

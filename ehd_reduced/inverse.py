@@ -49,7 +49,7 @@ from . import _cheb as cheb
 from . import _validate as v
 from . import memory, model
 from ._coef import coefficient
-from .errors import ConvergenceError, InfeasibleTargetError
+from .errors import ConvergenceError, InfeasibleTargetError, UnresolvedError
 from .forward import ForwardResult, solve
 
 __all__ = ["inverse_a", "inverse_b", "inverse_c", "DesignResult", "SlipDesign"]
@@ -385,7 +385,8 @@ def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0,
     g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
     xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
     a = phi0 / gamma
-    P = cheb.adapt(lambda z: (g(z) - 1.0) / (a * xi_c(z)), lo, hi)
+    P = _adapt_target(lambda z: (g(z) - 1.0) / (a * xi_c(z)), lo, hi, (("gap", g), ("xi", xi_c)),
+                      None if beta is None else beta / kappa)
     dP = P.derivative()
     p0_bar = float(P(np.array([hi]))[0])
 
@@ -398,6 +399,33 @@ def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0,
     fwd = solve(xi_c, bb_fn, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=xg, interp=interp,
                 max_memory=max_memory)
     return _design("A", xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, acc, tol, xi_c, bb_fn)
+
+
+def _adapt_target(fn, lo, hi, inputs, thickness):
+    """cheb.adapt of a function of the target gap and the other inputs; one it cannot resolve
+    (a step or a kink) raises a ValueError naming the input that is not smooth and where.
+    ``inputs`` ((name, callable), ...), the target gap's first; ``thickness`` beta / kappa
+    (the layer's thickness in units of x) or None."""
+    try:
+        return cheb.adapt(fn, lo, hi)
+    except UnresolvedError as exc:
+        a, b = exc.a, exc.b
+    name = None
+    for nm, f in inputs:  # which input is not smooth there: unresolved on [a, b] by the finest interpolant
+        vals = np.asarray(f(cheb.points(1025, a, b)), dtype=float)
+        if not (np.all(np.isfinite(vals)) and cheb.tail(vals) < 1e-14):
+            name = nm
+            break
+    where = (f"near x = {0.5 * (a + b):.4g} (adaptive Chebyshev interpolation does not resolve it on "
+             f"[{a:.6g}, {b:.6g}], {b - a:.2g} wide)")
+    scale = "" if thickness is None else f" (its thickness: beta / kappa = {thickness:.3g} in units of x)"
+    if name in (None, "gap"):
+        what = "target gap" if name else f"target gap with this {inputs[1][0]}"
+        raise ValueError(f"{what} not smooth {where}: the target gap must be smooth on the scale of the layer"
+                         f"{scale}; a step or a kink is not a gap a layer can make: smooth it over at least that "
+                         "width (e.g. a tanh((x - x0) / w) step)") from None
+    raise ValueError(f"{name} not smooth {where}: the inverse problem needs a smooth {name}; smooth its step or "
+                     "kink") from None
 
 
 def _layer_reason_b(g, p_of, a0, p0_raw, g_out):
@@ -487,7 +515,8 @@ def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1
         raise ValueError("gap at the outlet must differ from 1 for inverse B (xi(1/kappa) = 1 "
                          f"needs a non-zero outlet pressure); got gap(1/kappa) = {g_out!r}")
     p0_raw = (g_out - 1.0) / a0
-    F = cheb.adapt(lambda z: -model.dpdx_of_gap(g(z), bb(z)), lo, hi)
+    F = _adapt_target(lambda z: -model.dpdx_of_gap(g(z), bb(z)), lo, hi, (("gap", g), ("b_over_H", bb)),
+                      beta / kappa)
     I = F.integral_from_right()
 
     def p_of(z):

@@ -50,6 +50,10 @@ class RunError(Exception):
         super().__init__(message)
         self.code = code
 
+    @property
+    def exit_code(self) -> int:  # what ehd_reduced.cmdline.outcome reads
+        return self.code
+
 
 class Terminated(BaseException):
     """SIGTERM arrived (mpirun passes on Ctrl-C and kills as SIGTERM): unwind, so that
@@ -246,8 +250,8 @@ def _main(fn, prog: str, comm=None) -> int:
         raise
     except OSError as exc:  # a write that failed (disk full, permissions), on this rank
         comm = comm or _world()
-        where = f" on rank {comm.rank} of {comm.size}" if comm.size > 1 else ""
-        print(f"{prog}: error{where}: {_message(exc)}", file=sys.stderr, flush=True)
+        where = f" (on rank {comm.rank} of {comm.size})" if comm.size > 1 else ""
+        print(f"error: {prog}: {_message(exc)}{where}", file=sys.stderr, flush=True)
         if comm.size > 1:
             comm.Abort(1)
         return 1

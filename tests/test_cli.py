@@ -74,6 +74,7 @@ def test_design_summary_names_values_and_regularisation():
 def test_unknown_case_exits_2_naming_the_allowed_names():
     r = run_cli("design", "--case", "fig9z")
     assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("error: ")  # one line, no usage block
     assert "--case" in r.stderr
     for name in cases.NAMES:
         assert name in r.stderr
@@ -97,12 +98,14 @@ def test_bad_arguments_exit_2_naming_the_parameter(args, param, tmp_path):
     assert r.returncode == 2
     assert param in r.stderr
     assert "Traceback" not in r.stderr
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("error: "), r.stderr
 
 
-def test_library_value_error_prints_error_and_exits_1():
+def test_library_value_error_is_a_refusal_exit_2_in_one_line():
+    # the library's input validation refuses before anything runs: 2 (cmdline); it was 1
     r = run_cli("solve", "--xi", "-1", "--phi0", "1e-5", "--p0-bar", "1")
-    assert r.returncode == 1
-    assert r.stderr.startswith("error: ") and "xi" in r.stderr
+    assert r.returncode == 2
+    assert r.stderr.startswith("error: ") and "xi" in r.stderr and r.stderr.count("\n") == 1
     assert "Traceback" not in r.stderr
 
 
@@ -217,7 +220,8 @@ def _bad_outputs(tmp_path):
 @pytest.mark.parametrize("kind", ["under a regular file", "name too long", "a directory", "permission denied"])
 @pytest.mark.parametrize("command", [("design", "--case", "fig3b", "-o"), ("solve", "--phi0", "1e-5", "--p0-bar", "1",
                                                                           "-o"),
-                                     ("bench", "--quick", "--plot"), ("figures", "--only", "fig4b", "--out")])
+                                     ("bench", "--quick", "--plot"),
+                                     ("figures", "--only", "fig4b", "--out")])
 def test_an_output_that_cannot_be_written_is_one_error_line_before_any_work(tmp_path, capsys, command, kind):
     bad = _bad_outputs(tmp_path)
     if kind not in bad:
@@ -234,7 +238,7 @@ def test_an_output_that_cannot_be_written_is_one_error_line_before_any_work(tmp_
     t0 = time.perf_counter()
     rc = cli.main([*command, str(path)])
     err = capsys.readouterr().err
-    assert rc == 1
+    assert rc == 2  # refused before anything ran (cmdline); it was 1
     assert err.count("\n") == 1 and err.startswith("error: ")
     assert str(path)[:200] in err and why in err, err
     assert time.perf_counter() - t0 < 2.0  # refused before the work (the benchmark takes a minute)
@@ -244,17 +248,18 @@ def test_no_traceback_from_a_bad_output_in_a_real_process(tmp_path):
     regular = tmp_path / "a-file"
     regular.write_text("x")
     r = run_cli("figures", "--out", str(regular / "figs"))
-    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr == f"error: --out {regular / 'figs'}: {regular} is not a directory\n"
 
 
 def test_a_grid_above_the_memory_limit_is_refused_before_it_is_made(capsys, monkeypatch):
     # before: np.linspace of 1e10 points raised a MemoryError traceback (or ran the machine out of memory)
-    assert cli.main(["design", "--case", "fig3b", "--n", "10000000000"]) == 1
+    # a request above the memory limit is refused before anything is allocated: 2 (cmdline); it was 1
+    assert cli.main(["design", "--case", "fig3b", "--n", "10000000000"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: design --case fig3b on 10000000000 points needs about") and "EHD_REDUCED_MAX_MEMORY" in err
     monkeypatch.setenv("EHD_REDUCED_MAX_MEMORY", "1M")
-    assert cli.main(["solve", "--phi0", "1e-5", "--p0-bar", "1"]) == 1
+    assert cli.main(["solve", "--phi0", "1e-5", "--p0-bar", "1"]) == 2
     assert "above the memory limit of 1.05 MB" in capsys.readouterr().err
 
 

@@ -65,19 +65,25 @@ def test_predict_layer_3d_is_the_library_3d_layer():
     r = run_cli("predict", "--case", "fig6a", "--system", "table2", "--width", "1", "--layer-model", "extended",
                 "--layer-3d", "--json")
     assert r.returncode == 0, r.stderr
-    d = json.loads(r.stdout)
+    d = json.loads(r.stdout)  # stdout is the JSON alone; the progress is on stderr (it had none)
+    lines = r.stderr.splitlines()
+    assert lines[0].startswith("predict: 3D layer 40 x 2 x 14 cells: case fig6a"), r.stderr
+    assert lines[-1].startswith("predict: 3D layer 40 x 2 x 14 cells: 27632 dofs, built in "), r.stderr
+    assert "factorising" in lines[-1] and "fixed-point steps" in lines[-1]
     assert d["settings"]["layer_3d"] is True and d["settings"]["film"] == "span" and "3D layer" in d["message"]
     c = cases.run("fig6a", "table2")
     lib = solve_extended(c.xi_at, c.b_over_H_at, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar,
                          beta=c.beta, nu=0.49, width=1.0, sides="free", x=c.x, layer_3d=True)
     np.testing.assert_allclose(d["gap"], lib.gap, rtol=1e-12)
     bad = run_cli("predict", "--case", "fig6a", "--layer-model", "extended", "--layer-3d")
-    assert bad.returncode == 1 and "--layer-3d needs a finite --width" in bad.stderr  # as the CLI's other option conflicts
+    # refused before anything ran, like every option that does not apply (ehd_reduced.cmdline); it was 1
+    assert bad.returncode == 2 and bad.stderr.startswith("error: --layer-3d needs a finite --width")
+    assert bad.stderr.count("\n") == 1
 
 
 def test_predict_width_inf_is_the_slit_and_nu_overrides():
     r = run_cli("predict", "--case", "fig3b", "--layer-model", "extended", "--width", "inf", "--nu", "0.3",
-                "--sides", "clamped", "--json")
+                "--json")  # (--sides is refused there: the slit has no side faces)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["settings"]["sides"] is None and d["settings"]["width"] == "inf" and d["settings"]["nu"] == 0.3
@@ -102,9 +108,10 @@ def test_design_with_the_extended_layer_meets_its_target():
     (("predict", "--case", "fig3b", "--width", "0"), 2, "--width: must be > 0 or inf"),
     (("predict", "--case", "fig3b", "--nu", "0.5"), 2, r"--nu: must lie in \[0, 0.5\)"),
     (("predict", "--case", "fig3b", "--sides", "glued"), 2, "--sides: invalid choice"),
-    (("design", "--case", "fig2a", "--layer-model", "extended"), 1, "case fig2a has no layer design"),
+    (("design", "--case", "fig2a", "--layer-model", "extended"), 2, "--case fig2a: it has no layer design"),  # was 1
 ])
 def test_layer_arguments_are_checked(args, code, match):
     import re
     r = run_cli(*args)
     assert r.returncode == code and re.search(match, r.stderr), r.stderr
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("error: "), r.stderr  # no usage block
