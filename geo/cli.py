@@ -18,9 +18,10 @@ replaces DIR in one rename (``ehd_reduced._io.OutputDir``, opened on rank 0 by
 :func:`geo.parallel.output_dir`), so DIR is either
 the old or the complete new output; a DIR that this project did not make
 (``--out .``) is refused, never replaced, as is a DIR that another run is
-writing. Exit codes: 0 success; 1 a bad scene, input or output directory
-(``error: ...`` on stderr, naming the file, key or value), found before
-anything is built; 2 bad command-line arguments. An error on one MPI rank
+writing. Exit codes (ehd_reduced.cmdline): 0 success; 2 refused before anything
+is built (a bad scene, option, value or output directory; ``error: ...`` on
+stderr, naming the file, key or value); 1 it ran and failed (OpenCASCADE, a
+write that failed); 130/143 stopped by SIGINT/SIGTERM. An error on one MPI rank
 ends every rank.
 Runs under MPI too (``mpirun -n 2 python3 -m geo mesh ...``): gmsh meshes on
 rank 0, every rank takes part in the XDMF output, rank 0 writes the rest.
@@ -33,6 +34,7 @@ import sys
 import time
 from pathlib import Path
 
+from ehd_reduced import cmdline
 from ehd_reduced._io import git_commit, jsonable, write_json
 
 from .scene import LEVELS
@@ -71,8 +73,8 @@ def cmd_mesh(args) -> int:
         resources.check(scene, args.level, ranks=comm.size, what="mesh", limit_gb=args.memory_limit)
         return scene
 
-    scene = agreed(comm, prepare, code=1)
-    with output_dir(comm, args.out, "geo mesh", code=1) as out:
+    scene = agreed(comm, prepare, code=cmdline.EXIT_REFUSED)
+    with output_dir(comm, args.out, "geo mesh", code=cmdline.EXIT_REFUSED) as out:
         tmp = out.tmp
         t0 = time.perf_counter()
         geom = build(scene, level=args.level, comm=comm, msh_path=tmp / "mesh.msh")
@@ -87,14 +89,21 @@ def cmd_mesh(args) -> int:
 
 
 def cmd_cad(args) -> int:
-    """The scene's layer for fabrication: DIR/layer.step, layer.stl, layer.csv, cad.json."""
+    """The scene's layer for fabrication: DIR/layer.step, layer.stl, layer.csv, cad.json.
+
+    The input (width, profile, chord tolerance) is checked before anything is made; the files
+    are read back (the STL as a slicer reads it) and must be a closed, outward-oriented surface
+    before they replace DIR. A write that fails (a full disk) is one line ``error: DIR/FILE:
+    reason`` on stderr and exit status 1; DIR is then as it was and nothing of the run is left
+    beside it."""
     import numpy as np
 
-    from ehd_reduced._io import OutputDir, json_text
+    from ehd_reduced._io import OutputDir, json_text, write_text
 
     from . import cad, load
     from .scene import write_profile
 
+    t0 = time.perf_counter()
     scene = load(args.scene)
     d = scene.design()
     if scene.dimension == 3:
@@ -106,23 +115,50 @@ def cmd_cad(args) -> int:
     L_mm = 1e3 * scene.L
     x = d.x * d.kappa * L_mm
     delta = d.beta * L_mm * np.asarray(d.xi, dtype=float)
-    cad._check(x, delta, width)  # before anything is written
+    cad._check(x, delta, width, args.chord_tol_mm)  # before anything is written
     with OutputDir(args.out, tool="geo cad") as out:
-        info = cad.export_layer(x, delta, width, out.tmp / "layer.step", out.tmp / "layer.stl")
-        write_profile(out.tmp / "layer.csv", x, delta)
-        record = dict(scene=str(args.scene), width_mm=width, length_mm=2 * L_mm, beta=d.beta, p0_bar=d.p0_bar,
-                      max_thickness_mm=float(delta.max()), min_thickness_mm=float(delta.min()), **info,
-                      note="y = 0 is the face that lines the channel, y = Delta(x) the face bonded to the platform "
-                           "(the mould's profile); x from -L (inlet) to L (outlet), z across the full width")
-        (out.tmp / "cad.json").write_text(json_text(record))
-        out.commit()
-    print(f"{out.target}: layer.step, layer.stl ({info['volume_mm3']:.6g} mm^3, {2 * L_mm:g} x {width:g} mm, "
-          f"{delta.min():.4g} to {delta.max():.4g} mm thick), layer.csv, cad.json")
+        name = "layer.step"
+        try:
+            info = cad.export_layer(x, delta, width, out.tmp / "layer.step", out.tmp / "layer.stl",
+                                    chord_tol_mm=args.chord_tol_mm)
+            name = "layer.csv"
+            write_profile(out.tmp / "layer.csv", x, delta)
+            back = cad.read_back(out.tmp / "layer.step", out.tmp / "layer.stl")
+            bad = [k for k in ("stl_closed", "stl_oriented", "stl_outward") if not back[k]]
+            bad += [k for k in ("stl_normals_disagree", "stl_degenerate") if back[k]]
+            if bad:
+                raise RuntimeError(f"{out.target / 'layer.stl'}: the STL written fails its read-back "
+                                   f"({', '.join(bad)}): {back}; not kept")
+            record = dict(scene=str(args.scene), width_mm=width, length_mm=2 * L_mm, beta=d.beta, p0_bar=d.p0_bar,
+                          max_thickness_mm=float(delta.max()), min_thickness_mm=float(delta.min()), **info,
+                          read_back=back,
+                          stl_step_volume_difference=back["stl_volume_mm3"] / back["step_volume_mm3"] - 1,
+                          note="y = 0 is the face that lines the channel, y = Delta(x) the face bonded to the "
+                               "platform (the mould's profile); x from -L (inlet) to L (outlet), z across the full "
+                               "width; the STL is binary, its triangles wound counter-clockwise seen from outside")
+            name = "cad.json"
+            write_text(out.tmp / "cad.json", json_text(record))
+            name = "."
+            out.commit()
+        except OSError as exc:  # the file in DIR that could not be written, not the temporary beside it
+            path = Path(exc.filename) if exc.filename else None
+            if path is None or path.name.startswith(".ehd-tmp-"):
+                path = out.tmp / name
+            try:
+                path = out.target / path.relative_to(out.tmp)
+            except ValueError:
+                pass
+            cmdline.error(f"{path}: {exc.strerror or exc}")
+            return cmdline.EXIT_FAILED  # leaving the block without a commit removes the temporary directory
+    print(f"{out.target}: layer.step, layer.stl ({info['stl_triangles']} triangles, chord tolerance "
+          f"{info['chord_tol_mm']:.3g} mm, {back['stl_volume_mm3']:.6g} mm^3, STEP {back['step_volume_mm3']:.6g} mm^3; "
+          f"{2 * L_mm:g} x {width:g} mm, {delta.min():.4g} to {delta.max():.4g} mm thick), layer.csv, cad.json, "
+          f"{time.perf_counter() - t0:.1f} s")
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m geo", description=__doc__.split("\n\n")[0])
+    p = cmdline.ArgumentParser(prog="python -m geo", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
     m = sub.add_parser("mesh", help="mesh a scene into DIR (mesh.msh, mesh.xdmf, mesh.png, mesh.json)")
     m.add_argument("scene", help="scene file (TOML)")
@@ -138,7 +174,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", required=True,
                    help="output directory: new, empty, or an earlier output of this project (replaced as a whole)")
     c.add_argument("--width-mm", type=float, default=None,
-                   help="the layer's full width in mm (default: the 3D scene's 2W; required for a 2D scene)")
+                   help="the layer's full width in mm (default: the 3D scene's 2W; required for a 2D scene); "
+                        "from 1e-3 to 1e5")
+    c.add_argument("--chord-tol-mm", type=float, default=None, metavar="MM",
+                   help="the STL's largest distance from the profile curve (default: 1e-3 mm, or a thousandth "
+                        "of the thinnest point if smaller; at least 1e-6)")
     return p
 
 
@@ -148,12 +188,16 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="geo: %(levelname)s: %(message)s")
     if args.command == "cad":
-        from ehd_reduced._io import OutputError
-        try:
-            return cmd_cad(args)
-        except (ValueError, OutputError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
+        def cad():
+            try:
+                return cmd_cad(args)
+            except ValueError as exc:  # a bad scene, width, profile or output directory: nothing was made
+                cmdline.error(exc)
+                return cmdline.EXIT_REFUSED
+            except RuntimeError as exc:  # OpenCASCADE or the read-back failed
+                cmdline.error(exc)
+                return cmdline.EXIT_FAILED
+        return guarded(cad, prog="geo cad")  # SIGTERM/SIGINT unwind it and remove its build directory
     return guarded(lambda: cmd_mesh(args), prog="geo mesh")
 
 

@@ -266,6 +266,6 @@ def test_cli_bad_scene_exits_nonzero_naming_key_and_file(tmp_path, text, needle)
     bad.write_text(text)
     r = subprocess.run([sys.executable, "-m", "geo", "mesh", str(bad), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert r.returncode == 1
+    assert r.returncode == 2  # refused before anything ran (ehd_reduced.cmdline)
     assert needle in r.stderr and str(bad) in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()

@@ -213,12 +213,12 @@ def test_geo_mesh_refuses_a_user_directory_and_a_huge_mesh(tmp_path, capsys, mon
     from geo.cli import main
     (tmp_path / "mine.txt").write_text("user's")
     monkeypatch.chdir(tmp_path)
-    assert main(["mesh", str(SCENE_2D), "--out", "."]) == 1
+    assert main(["mesh", str(SCENE_2D), "--out", "."]) == 2
     assert "not empty and was not made by this project" in capsys.readouterr().err
     huge = tmp_path / "huge.toml"
     huge.write_text(SCENE_2D.read_text().replace("nx = 40", "nx = 100000000"))
     t0 = time.perf_counter()
-    assert main(["mesh", str(huge), "--out", "m"]) == 1
+    assert main(["mesh", str(huge), "--out", "m"]) == 2
     err = capsys.readouterr().err
     assert "huge.toml: [mesh] level coarse" in err and "needs about" in err and "EHD_MEMORY_LIMIT_GB" in err
     assert time.perf_counter() - t0 < 10

@@ -98,3 +98,50 @@ def test_a_signal_in_python_unwinds_and_says_why(tmp_path, sig, name):
     assert lines == [f"busy: stopped by {name}; nothing of this run was kept (its build directory was removed; "
                      f"an earlier output is as it was)"]
     assert sorted(q.name for q in tmp_path.iterdir()) == []
+
+
+# geo cad with its export stuck in gmsh (a fine mesh of a box in place of the layer's export)
+_CAD = """
+import sys
+import geo.cad
+from geo import cli
+
+def slow_export(*args, **kwargs):
+    import gmsh
+    with geo.cad._Gmsh() as g:
+        g.model.occ.addBox(0, 0, 0, 1, 1, 1)
+        g.model.occ.synchronize()
+        g.option.setNumber("Mesh.MeshSizeMax", 0.01)
+        print("meshing", flush=True)
+        g.model.mesh.generate(3)
+    raise SystemExit("the export should not have finished")
+
+geo.cad.export_layer = slow_export
+sys.exit(cli.main(["cad", sys.argv[1], "--out", sys.argv[2]]))
+"""
+
+
+def test_sigterm_during_geo_cads_export_ends_it_and_leaves_the_previous_output(tmp_path):
+    """Before: ehd3d design's CAD export ignored SIGTERM for as long as gmsh ran (612 s), and an
+    interrupted geo cad left .ehd-new-* (with partial files) and .ehd-lock-* beside the target."""
+    from ehd_reduced._io import OutputDir
+    from geo.parallel import GRACE_S
+    out = tmp_path / "cad"
+    with OutputDir(out, tool="geo cad") as od:  # an earlier output
+        (od.tmp / "layer.stl").write_text("old")
+        od.commit()
+    p = subprocess.Popen([sys.executable, "-c", _CAD, str(ROOT / "scenes/fig3b-table1-wL.toml"), str(out)],
+                         cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "meshing"
+    time.sleep(0.5)
+    assert any(q.name.startswith(".ehd-new-") for q in tmp_path.iterdir())
+    p.send_signal(signal.SIGTERM)
+    try:
+        _, err = p.communicate(timeout=GRACE_S + 20)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate()
+        pytest.fail("geo cad went on after SIGTERM")
+    assert p.returncode == 143 and "geo cad: stopped by SIGTERM" in err, err
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["cad"]
+    assert (out / "layer.stl").read_text() == "old"
