@@ -211,3 +211,29 @@ def test_the_manifold_mapping_inverts_the_observed_changes(seed):
     d -= dF @ np.linalg.lstsq(dF, d, rcond=None)[0]  # orthogonal to the observed changes
     np.testing.assert_allclose(_mapped(d, base, others), d, atol=1e-10)
     np.testing.assert_array_equal(_mapped(d, base, []), d)
+
+
+def test_a_disk_that_fills_is_one_line_naming_the_file_and_keeps_the_previous_design(tmp_path, monkeypatch, capsys):
+    """Before: a traceback naming no output path. A write that fails (ENOSPC injected into the
+    first iteration's scene file): one line naming the file as it would be named in DIR, exit 1,
+    the previous design byte for byte, nothing beside it."""
+    import errno
+
+    import ehd3d.design
+    from ehd3d.design import main
+    from ehd_reduced._io import OutputDir
+    out = tmp_path / "d"
+    with OutputDir(out, tool="ehd3d design") as od:
+        (od.tmp / "design.json").write_text("{}")
+        od.commit()
+
+    def full(plan, where, *a):
+        raise OSError(errno.ENOSPC, "No space left on device", str(where / "scene.toml"))
+    monkeypatch.setattr(ehd3d.design, "_write_scene", full)
+    assert main([str(SCENE_2D), "--level", "coarse", "--out", str(out)]) == 1
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert err == [f"error: {out}/iterations/00-coarse/scene.toml: No space left on device (nothing of this run "
+                   f"was kept; {out} is as it was)"]
+    assert sorted(q.name for q in out.iterdir()) == [".ehd-output", "design.json"]
+    assert (out / "design.json").read_text() == "{}"
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["d"]
