@@ -40,7 +40,7 @@ BASES_3D = ("fig3b-table1-wL", "fig3b-table2-wL", "fig6a-table1-wL", "fig6a-tabl
 SIDES = ("free", "clamped")
 
 
-def _variant(base: Path, width: float, dest: Path) -> Path:
+def variant(base: Path, width: float, dest: Path) -> Path:
     """The base scene with another half-width (and the side-wall grading for it)."""
     text = base.read_text()
     text = re.sub(r"(?m)^width\s*=.*$", f"width = {width!r}  # W / L (layer-map variant of {base.name})", text)
@@ -59,7 +59,7 @@ def points(work: Path):
     scenes.mkdir(parents=True, exist_ok=True)
     for base in BASES_3D:
         for width in WIDTHS:
-            path = _variant(ROOT / "scenes" / f"{base}.toml", width, scenes / f"{base}-w{width}.toml")
+            path = variant(ROOT / "scenes" / f"{base}.toml", width, scenes / f"{base}-w{width}.toml")
             for sides in SIDES:
                 out.append((f"{base}-w{width}-{sides}", path, "medium",
                             ["--fluid-model", "lubrication", "--layer-sides", sides], dict(sides=sides)))
