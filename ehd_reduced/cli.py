@@ -297,6 +297,11 @@ def _check_layer_options(args):
                 " (design with the Winkler layer is the paper's, at the system's nu; predict takes --nu)"
             raise Refused(f"{flag} applies to --layer-model extended only{extra}")
         return
+    if args.layer_model == "auto":
+        for flag in ("--film", "--layer-3d"):
+            if flag in given:
+                raise Refused(f"{flag} does not apply with --layer-model auto, which chooses the film and the 3D "
+                              f"layer itself; name the model (--layer-model extended {flag} ...) to choose them")
     slit = args.width is None or not math.isfinite(args.width)
     if slit:
         w = "--width inf (the default)" if args.width is None else "--width inf"
@@ -342,7 +347,7 @@ def _phi0_for_nu(phi0, system, nu):
 
 
 def _width_text(settings):
-    if settings["sides"] is None:
+    if settings.get("sides") is None:
         return "inf (2D slit)"
     return (f"{settings['width']:g}, {settings['sides']} sides, film {settings['film']}"
             + (", 3D layer" if settings.get("layer_3d") else ""))
@@ -387,7 +392,20 @@ def _cmd_predict(args) -> int:
     if args.nu is not None and args.nu != sysm.nu:
         kw["phi0"] = _phi0_for_nu(res.phi0, sysm, args.nu)
     settings = _layer_settings(args, sysm)
-    if args.layer_model == "winkler":
+    choice = None
+    if args.layer_model == "auto":  # the model the layer map expects to hold (ehd_reduced.layer_models)
+        from . import layer_models as lm
+        layer = lm.Layer(nu=settings["nu"], ends=settings["ends"], width=settings["width"], sides=settings["sides"])
+        choice = lm.choose(layer, res.beta / res.kappa, res.kappa)
+        chosen = lm.solve_keywords(choice, layer)
+        if chosen["layer"] == "winkler":
+            settings = dict(nu=settings["nu"], note="the Winkler layer has no thickness, end or side effects")
+        else:
+            chosen.pop("layer")
+            settings = {k: v for k, v in chosen.items() if v is not None}
+            if settings.get("layer_3d"):
+                settings["layer_3d"] = True if tuple(settings["layer_3d"]) == lm.DEFAULT_CELLS else settings["layer_3d"]
+    if args.layer_model == "winkler" or (choice is not None and choice.model == "winkler"):
         with _progress("predict", args):
             r = solve(res.xi_at, res.b_over_H_at, **kw)
         settings = dict(nu=settings["nu"], note="the Winkler layer has no thickness, end or side effects")
@@ -402,13 +420,20 @@ def _cmd_predict(args) -> int:
              beta=res.beta, phi0=kw["phi0"], p0_bar=res.p0_bar, message=r.message)
     lines = [f"case {res.name} (system {args.system}), its paper design under the {args.layer_model} layer",
              f"  nu = {settings['nu']:g}" + (f", ends {settings['ends']}, W / L = {_width_text(settings)}"
-                                             if args.layer_model == "extended" else ""),
+                                             if "ends" in settings else ""),
              _extremes("midplane gap", r.x, r.gap),
              f"  gap at the inlet {r.gap[0]:.5g}, at x = 0 {np.interp(0.0, r.x, r.gap):.5g}, at the outlet {r.gap[-1]:.5g}",
              f"  pressure drop = {r.pressure_drop:.6g}",
              f"  solve time {1e3 * wall:.1f} ms ({r.message})"]
     lines += [f"  caution: {c}" for c in getattr(r, "layer_model", {}).get("cautions", ())]
     d["cautions"] = list(getattr(r, "layer_model", {}).get("cautions", ()))
+    if choice is not None:
+        d["layer_model"] = choice.record()
+        exp = ("not estimated" if choice.expected_error is None else
+               f"{100 * choice.expected_error:.2g} % of the max gap")
+        lines[0] = (f"case {res.name} (system {args.system}), its paper design under the layer model auto picked: "
+                    f"{choice.model}")
+        lines.insert(1, f"  expected error {exp}: {choice.reason}")
     _emit(args, d, "\n".join(lines))
     return 0
 
@@ -511,20 +536,22 @@ _CliError = Refused
 
 
 # ------------------------------------------------------------ parser
-def _case_options(p):
+def _case_options(p, models=("winkler", "extended")):
     """--case, --system, --json, -o and the layer options: what design and predict share."""
     p.add_argument("--case", required=True, choices=cases.NAMES, metavar="NAME",
                    help=f"case name, one of: {', '.join(cases.NAMES)}")
     p.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     p.add_argument("-o", "--output", type=_path_arg, default=None, help="also write the JSON object to this file")
-    _layer_options(p)
+    _layer_options(p, models)
 
 
-def _layer_options(p):
-    p.add_argument("--layer-model", choices=("winkler", "extended"), default="winkler",
-                   help="the layer: winkler (the paper's, default) or extended (its elasticity, end and side "
-                        "conditions: ehd_reduced.extended)")
+def _layer_options(p, models):
+    auto = (" or auto (the model the layer map expects to hold within 1 %% of the max gap for this layer, "
+            "with its expected error: ehd_reduced.layer_models)") if "auto" in models else ""
+    p.add_argument("--layer-model", choices=models, default="winkler",
+                   help="the layer: winkler (the paper's, default), extended (its elasticity, end and side "
+                        "conditions: ehd_reduced.extended)" + auto)
     # the layer options default to None, so that one given where it does not apply is refused (_check_layer_options)
     p.add_argument("--width", type=_width_arg, default=None,
                    help="extended layer: W / L, the channel's half-width over L, > 0 or inf (default inf: the 2D slit)")
@@ -573,7 +600,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("predict", help="midplane gap of a case's paper design under a layer model",
                         description="The midplane gap of a paper case's design (the Winkler inverse-B layer) "
                                     "under the chosen layer model.")
-    _case_options(pr)
+    _case_options(pr, ("winkler", "extended", "auto"))
     pr.set_defaults(handler=_cmd_predict)
 
     s = sub.add_parser("solve", help="forward problem for formulas xi(x) and b/H(x)",
