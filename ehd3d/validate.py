@@ -2,7 +2,7 @@
 discretisation error bounded, in one command.
 
     python3 -m ehd3d validate [--scenes NAME ...] [--levels coarse medium fine] [--ranks N]
-                              [--out validation] [--reuse] [--no-stability]
+                              [--out validation] [--reuse] [--no-stability] [--replot]
 
 For every scene (default: the paper's twelve appendix scenes in scenes/) and
 level, ``python3 -m ehd3d run`` runs in its own process (run.json and gap CSVs
@@ -23,8 +23,11 @@ level):
 
 It writes ``validation/report.md`` with the table, ``validation/gap_midplane.png``
 (gap curves per case, as the paper's appendix figure, with the span-wise gaps
-as insets), ``validation/work_precision.png`` (error against run time for the
-3D levels and the reduced model) and ``validation/summary.json``. The
+as insets), ``validation/work_precision.png`` and the report's "Error against
+run time" table (each level of the reference and each reduced model: Winkler,
+the extended layer with the averaged and the span film, the 3D layer, and the
+one ``ehd_reduced.layer_models`` picks) and ``validation/summary.json``.
+``--replot`` rewrites the report and pictures from summary.json alone. The
 stability sweep (``STABILITY``) runs stiff and extreme cases, each with its
 numbers (iterations, the layer's max strain, the gap against the reduced model,
 and with two levels a mesh study) or its recorded failure and why: nu = 0.499,
@@ -41,6 +44,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
+import os
 import shutil
 import subprocess
 import sys
@@ -409,6 +414,86 @@ def layer_models_table(results, sensitivity):
     return lines
 
 
+#: the reduced models as validate records them: (name in ehd_reduced.layer_models, summary key of the
+#: max |gap - gap_ext|, summary key of its solve time, marker, label); "extended" in 2D is the
+#: plane-strain layer, at finite width the product layer with the averaged film
+REDUCED = (("winkler", "diff_max", "reduced_time_s", "*", "Winkler (the paper's)"),
+           ("extended", "diff_max_extended", "extended_time_s", "s", "extended: plane-strain (2D) / product, averaged film"),
+           ("product-span", "diff_max_span", "span_time_s", "^", "extended: product, span film"),
+           ("layer-3d", "diff_max_3d", "layer_3d_time_s", "D", "extended: 3D layer, span film"))
+
+
+def auto_pick(scene_name: str):
+    """(model, expected error, reason) that ehd_reduced.layer_models' auto rule picks for the
+    scene's layer, or None if the scene cannot be read."""
+    import geo
+    from ehd_reduced import layer_models as lm
+    try:
+        sc = geo.load(ROOT / "scenes" / f"{scene_name}.toml")
+    except (ValueError, OSError):
+        return None
+    d = sc.design()
+    width = math.inf if sc.dimension == 2 else sc.geometry.width
+    layer = lm.Layer(nu=sc.nu, ends=sc.boundary.layer_ends, width=width,
+                     sides=None if sc.dimension == 2 else (sc.boundary.layer_sides or "free"))
+    c = lm.choose(layer, d.beta / d.kappa, d.kappa)
+    return c.model, c.expected_error, c.reason
+
+
+def _key_of(model: str) -> str:
+    """The REDUCED entry that holds a layer_models model's numbers in a validation result."""
+    if model in ("plane-strain", "product"):
+        return "extended"
+    return model
+
+
+def work_precision_rows(results):
+    """Per scene: each 3D/2D level (wall time, error) and each reduced model (solve time, error), the
+    errors relative to the largest extrapolated gap, and the model auto picks."""
+    rows = []
+    for r in results:
+        if "level_errors" not in r or "gap_ext" not in r:
+            continue
+        scale = max(np.abs(r["gap_ext"]))
+        levels = {lv: (r["levels"][lv]["wall_s"], e / scale) for lv, e in r["level_errors"].items()}
+        models = {}
+        for name, ek, tk, *_ in REDUCED:
+            if r.get(ek) is not None and r.get(tk) is not None:
+                models[name] = (r[tk], r[ek] / scale)
+        pick = auto_pick(r["scene"])
+        rows.append(dict(scene=r["scene"], levels=levels, models=models,
+                         auto=None if pick is None else dict(model=pick[0], key=_key_of(pick[0]),
+                                                             expected_error=pick[1])))
+    return rows
+
+
+def work_precision_table(results):
+    """The report's error-against-run-time table, every reduced model beside the reference's levels."""
+    rows = work_precision_rows(results)
+    lines = ["", "## Error against run time", "",
+             "Max |gap - gap_ext| at z = 0 over the largest gap_ext, and the wall time: each level of the reference "
+             "(the whole coupled run) and each reduced model (its solve alone, cold, as `ehd3d run` and `validate` "
+             "timed it on this machine); `auto` is the model `ehd_reduced.layer_models` picks for the scene's layer "
+             "(the cheapest the layer map expects within 1 %), with its expected error.", "",
+             "| scene | " + " | ".join(f"{lv} level" for lv in ("coarse", "medium", "fine")) + " | "
+             + " | ".join(label for *_, label in REDUCED) + " | auto: model, expected, actual |",
+             "|" + "---|" * 9]
+    for row in rows:
+        cells = [f"{100 * row['levels'][lv][1]:.2g} % in {row['levels'][lv][0]:.3g} s" if lv in row["levels"] else "–"
+                 for lv in ("coarse", "medium", "fine")]
+        cells += [f"{100 * row['models'][n][1]:.2g} % in {1e3 * row['models'][n][0]:.3g} ms" if n in row["models"]
+                  else "–" for n, *_ in REDUCED]
+        a = row["auto"]
+        if a is None:
+            auto = "–"
+        else:
+            got = row["models"].get(a["key"])
+            exp = "not estimated" if a["expected_error"] is None else f"{100 * a['expected_error']:.2g} %"
+            auto = f"{a['model']}, {exp}, " + ("–" if got is None else f"{100 * got[1]:.2g} %")
+        lines.append(f"| {row['scene']} | " + " | ".join(cells) + f" | {auto} |")
+    return lines
+
+
 def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
     lines = ["# Validation: 3D and 2D references against the reduced model", "",
              f"Written by `python3 -m ehd3d validate` (levels {', '.join(levels)}, {ranks} MPI rank(s)); "
@@ -438,6 +523,7 @@ def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
                      f"{_fmt(fin and fin['peak_mb'], '{:.0f}')} | {_fmt(r.get('reduced_time_s') and 1e3 * r['reduced_time_s'], '{:.1f}')} | "
                      f"{_models(lv, 'fluid_model')} | {_models(lv, 'layer_solver')} |")
     lines += layer_models_table(results, sensitivity)
+    lines += work_precision_table(results)
     lines += levels_table(results)
     lines += ["", "## Stability sweep: stiff and extreme cases", "",
               "Each case at the level(s) shown; with two levels, `mesh change` is the max change of the midplane gap "
@@ -504,26 +590,36 @@ def plots(results, out: Path):
         ins.tick_params(labelsize=6)
     fig.tight_layout()
     save_figure(fig, out / "gap_midplane.png")
-    fig = Figure(figsize=(6.4, 4.6))
+    fig = Figure(figsize=(8.4, 5.6))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     from matplotlib import colormaps
+    from matplotlib.lines import Line2D
     cmap = colormaps["tab20"]
-    for i, r in enumerate(results):
-        if "level_errors" not in r:
-            continue
+    for i, row in enumerate(work_precision_rows(results)):
         col = cmap(i % 20)
-        lv = r["levels"]
-        t = [lv[k]["wall_s"] for k in r["level_errors"]]
-        e = [max(v, 1e-8) for v in r["level_errors"].values()]
-        ax.loglog(t, e, "o-", ms=3, color=col, label=r["scene"])
-        if r.get("reduced_time_s"):
-            ax.loglog([r["reduced_time_s"]], [r["diff_max"]], "*", ms=9, color=col)
-    ax.set_xlabel("wall time (s)")
-    ax.set_ylabel("max |gap - gap_ext| at z = 0")
-    ax.set_title("error against run time: 3D/2D levels (o), reduced model (*)")
+        lv = row["levels"]
+        ax.loglog([lv[k][0] for k in lv], [max(lv[k][1], 1e-8) for k in lv], "o-", ms=3, color=col, lw=1,
+                  label=row["scene"])
+        for name, _, _, marker, _ in REDUCED:
+            if name in row["models"]:
+                t, e = row["models"][name]
+                ax.loglog([t], [max(e, 1e-8)], marker, ms=7 if marker == "*" else 5, color=col)
+        a = row["auto"]
+        if a is not None and a["key"] in row["models"]:
+            t, e = row["models"][a["key"]]
+            ax.loglog([t], [max(e, 1e-8)], "o", ms=12, mfc="none", mec="k", mew=0.8)
+    ax.axhline(0.01, color="0.5", lw=0.8, ls=":")
+    ax.set_xlabel("wall time (s): the whole reference run, or the reduced solve alone")
+    ax.set_ylabel("max |gap - gap_ext| / max gap_ext at z = 0")
+    ax.set_title("error against run time: reference levels (o-) and reduced models", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
+    first = ax.legend(fontsize=6, ncol=2, loc="lower left", title="scene (colour)", title_fontsize=6)
+    ax.add_artist(first)
+    handles = [Line2D([], [], ls="none", marker=m, color="k", ms=6 if m == "*" else 4, label=lab)
+               for _, _, _, m, lab in REDUCED]
+    handles.append(Line2D([], [], ls="none", marker="o", ms=10, mfc="none", mec="k", label="auto's pick"))
+    ax.legend(handles=handles, fontsize=6, loc="upper right")
     fig.tight_layout()
     save_figure(fig, out / "work_precision.png")
 
@@ -571,7 +667,12 @@ def main(argv=None) -> int:
                     help="keep converged runs of an earlier validation in OUT/runs (or OUT.failed/runs) "
                          "made from the scene file as it reads now")
     ap.add_argument("--no-stability", action="store_true")
+    ap.add_argument("--replot", action="store_true",
+                    help="run nothing: rewrite OUT's report.md and pictures from its summary.json (after a change "
+                         "of the report or the plots)")
     args = ap.parse_args(argv)
+    if args.replot:
+        return replot(args.out)
     try:
         scenes, target = _check(args)
     except ValueError as exc:
@@ -596,6 +697,36 @@ def main(argv=None) -> int:
     except OutputError as exc:
         cmdline.error(exc)
         return 2
+
+
+def replot(out) -> int:
+    """Rewrite report.md, gap_midplane.png and work_precision.png of the validation in ``out``
+    from its summary.json and runs (no run, no model evaluated again), swapped in whole."""
+    from ehd_reduced._io import OutputDir, OutputError, check_output_dir, output_tool
+    try:
+        target = check_output_dir(out, "--out")
+        if output_tool(target) != "ehd3d validate" or not (target / "summary.json").is_file():
+            raise OutputError(f"--out {out}: --replot needs an earlier validation there (its summary.json)")
+        summary = json.loads((target / "summary.json").read_text())
+        od = OutputDir(target, tool="ehd3d validate", keep=("design",))
+    except (OutputError, OSError, ValueError) as exc:
+        cmdline.error(exc)
+        return 2
+    results, stability = summary["results"], summary["stability"]
+    sensitivity = [tuple(s) for s in summary["sensitivity"]]
+    levels = list(next((r["levels"] for r in results if "levels" in r), {}))
+    ranks = next((json.loads(p.read_text()).get("ranks") for p in sorted((target / "runs").glob("*/run.json"))), 1)
+    with od:
+        for name in os.listdir(target):
+            if name in (".ehd-output", "report.md", "gap_midplane.png", "work_precision.png", "design"):
+                continue
+            src = target / name
+            (shutil.copytree if src.is_dir() else shutil.copy2)(src, od.tmp / name)
+        plots(results, od.tmp)
+        report(results, stability, sensitivity, levels, ranks, summary["total_s"], od.tmp)
+        od.commit()
+    print(f"validate: rewrote {target / 'report.md'} and its pictures from {target / 'summary.json'}")
+    return 0
 
 
 def _same_scene(info: dict, scene: Path, level: str) -> bool:

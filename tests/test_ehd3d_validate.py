@@ -267,3 +267,37 @@ def test_reuse_keeps_only_runs_of_the_scene_file_as_it_reads_now(tmp_path):
     shutil.copytree(root / "validation" / "runs" / "fig3b-table1-wL-fine", old)
     assert not _reuse_from(tmp_path / "old", Path("runs") / "fig3b-table1-wL-fine", tmp_path / "y", changed, "fine")
     assert not (tmp_path / "y").exists()
+
+
+@pytest.mark.dolfinx
+def test_replot_adds_every_reduced_model_to_the_error_against_time_table(tmp_path, capsys):
+    """validate --replot on a copy of the committed validation: the report's error-against-run-time
+    table has every appendix scene with its levels and each reduced model (Winkler, the extended
+    layer's averaged and span films, the 3D layer) and auto's pick, read from summary.json; a
+    directory without a validation is refused."""
+    pytest.importorskip("matplotlib")
+    import shutil
+
+    from ehd3d.validate import main
+    from ehd_reduced import layer_models  # noqa: F401  (the rule the auto column reads)
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "v"
+    shutil.copytree(root / "validation", out, ignore=shutil.ignore_patterns("design"))
+    summary = json.loads((out / "summary.json").read_text())
+    assert main(["--replot", "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    table = text.split("## Error against run time")[1].split("\n## ")[0]
+    rows = {ln.split(" | ")[0].strip("| "): ln for ln in table.splitlines() if ln.startswith("| fig")}
+    assert len(rows) == 12
+    for r in summary["results"]:
+        scale = max(abs(g) for g in r["gap_ext"])
+        cells = [c.strip() for c in rows[r["scene"]].strip("|").split("|")]
+        assert cells[4] == f"{100 * r['diff_max'] / scale:.2g} % in {1e3 * r['reduced_time_s']:.3g} ms"
+        if "diff_max_3d" in r:
+            assert cells[7] == f"{100 * r['diff_max_3d'] / scale:.2g} % in {1e3 * r['layer_3d_time_s']:.3g} ms"
+        assert cells[8].split(",")[0] in ("winkler", "plane-strain", "product", "product-span", "layer-3d")
+    assert (out / "work_precision.png").stat().st_size > 50_000
+    empty = tmp_path / "none"
+    empty.mkdir()
+    assert main(["--replot", "--out", str(empty)]) == 2
+    assert "--replot needs an earlier validation there" in capsys.readouterr().err
