@@ -391,7 +391,7 @@ def _film_mesh(fc: np.ndarray):
 class LubricationProblem(FSIProblem):
     """Film + layer: the interface of :class:`ehd3d.problem.FSIProblem` (setup, solve,
     x_if, fluid.dofs, fluid.stats, solid, S1, smesh, tdim, gdim, times), with the film
-    as ``fluid``. ``FSIProblem(msh, tags, Physics(fluid_model="lubrication"))`` makes one."""
+    as ``fluid``. ``ehd3d.fsi.coupled_problem(msh, tags, Physics(fluid_model="lubrication"))`` makes one."""
 
     side_walls = "corrected"  # or "neglected" (3D)
     tangential_load = True  # the film's tangential traction on the layer

@@ -31,8 +31,8 @@ iterations; every iteration prints one line (rank 0).
 Fluid models (``Physics.fluid_model``): "navier-stokes" (above; the convective
 term as ``Physics.inertia`` says), "stokes" (the same without the convective
 term), "lubrication" (:mod:`ehd3d.lubrication`: a Reynolds film on the layer's
-interface instead of the fluid mesh; ``FSIProblem(...)`` then returns a
-``LubricationProblem`` with the same interface).
+interface instead of the fluid mesh: a ``LubricationProblem``, the subclass with the same
+interface; :func:`ehd3d.fsi.coupled_problem` builds the one for a fluid model).
 """
 from __future__ import annotations
 
@@ -92,20 +92,18 @@ class Result:
 
 class FSIProblem:
     """The coupled problem. ``phys.fluid_model``: "navier-stokes" (the convective term as
-    ``phys.inertia`` says), "stokes" (no convective term), or "lubrication": then
-    ``FSIProblem(...)`` returns an :class:`ehd3d.lubrication.LubricationProblem` (a Reynolds
-    film on the interface instead of the fluid mesh; the same interface for run.py)."""
-
-    def __new__(cls, msh=None, cell_tags=None, phys=None, **kwargs):
-        if cls is FSIProblem and getattr(phys, "fluid_model", None) == "lubrication":
-            from .lubrication import LubricationProblem
-            cls = LubricationProblem
-        return super().__new__(cls)
+    ``phys.inertia`` says) or "stokes" (no convective term); "lubrication" is the subclass
+    :class:`ehd3d.lubrication.LubricationProblem` (a Reynolds film on the interface instead of
+    the fluid mesh; the same interface for run.py): :func:`ehd3d.fsi.coupled_problem` builds
+    the one for a fluid model."""
 
     def __init__(self, msh, cell_tags, phys: Physics, *, facet_tags=None, fluid_id=tags.FLUID, solid_id=tags.SOLID,
                  log=None):
         if phys.fluid_model not in FLUID_MODELS:
             raise ValueError(f"fluid_model must be one of {', '.join(FLUID_MODELS)}; got {phys.fluid_model!r}")
+        if phys.fluid_model == "lubrication" and type(self) is FSIProblem:
+            raise ValueError("fluid_model 'lubrication' is the LubricationProblem: build it with "
+                             "ehd3d.fsi.coupled_problem (or ehd3d.lubrication.LubricationProblem)")
         self.parent = msh
         self.cell_tags = cell_tags
         self.facet_tags = facet_tags  # geo's (ids of geo.tags); None: tagged by position in setup

@@ -377,7 +377,8 @@ def _solve(config: RunConfig, out: Path, comm, log, times, t_start):
     from mpi4py import MPI
 
     import geo
-    from .problem import CouplingError, FSIProblem
+    from .fsi import coupled_problem
+    from .problem import CouplingError
     t0 = time.perf_counter()
     geom = geo.build(scene, level=level, comm=comm)
     times["mesh_s"] = time.perf_counter() - t0
@@ -388,7 +389,7 @@ def _solve(config: RunConfig, out: Path, comm, log, times, t_start):
         f"p0 = {phys.p0:.6g} Pa, flux = {phys.flux:.6g} mm^{scene.dimension}/s, "
         f"fluid {phys.fluid_model}, layer solver {phys.layer_solver}, memory estimate {est_mb / 1024:.2g} GB")
     t0 = time.perf_counter()
-    pb = FSIProblem(geom.mesh, geom.cell_tags, phys, facet_tags=geom.facet_tags, fluid_id=geo.tags.FLUID,
+    pb = coupled_problem(geom.mesh, geom.cell_tags, phys, facet_tags=geom.facet_tags, fluid_id=geo.tags.FLUID,
                     solid_id=geo.tags.SOLID, log=log).setup()
     times["setup_s"] = time.perf_counter() - t0
     log(f"ehd3d: dofs fluid {pb.fluid.dofs}, solid {pb.solid.dofs}; interface points {pb.x_if.shape[0]}")

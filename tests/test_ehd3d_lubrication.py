@@ -20,6 +20,7 @@ from ranks import assert_same_solve, serial_on_root, summary  # noqa: E402
 import ehd_reduced as er  # noqa: E402
 from ehd3d import units  # noqa: E402
 from ehd3d.lubrication import C_NO_SLIP, Film, LubricationProblem, side_wall_coefficient  # noqa: E402
+from ehd3d.fsi import coupled_problem  # noqa: E402
 from ehd3d.problem import FSIProblem, Physics  # noqa: E402
 
 L, H = 50.0, 0.01  # mm
@@ -132,7 +133,7 @@ def _coupled(model, nx, *, W=None, bb=None, comm=MPI.COMM_WORLD, tol=1e-10, **at
     ph = Physics(L=L, H=H, mu=MU, rho=1e3, E=9.5e3, nu=0.3, p0=35.0 * sysm.pressure_scale,
                  flux=Q if W is None else Q * W, W=W, symmetric=W is not None, layer_sides="rollers",
                  slip=None if bb is None else (lambda x: H * bb(x / 10.0)), fluid_model=model)
-    pb = FSIProblem(msh, ct, ph, log=lambda *a: None)
+    pb = coupled_problem(msh, ct, ph, log=lambda *a: None)
     for k, v in attrs.items():
         setattr(pb, k, v)
     pb.setup()
@@ -247,3 +248,15 @@ def test_one_and_two_ranks_agree(name):
     serial = serial_on_root(world, ("lubrication", name), lambda comm: summary(
         *_coupled("lubrication", comm=comm, tol=1e-11, **_cases()[name])[:3]))
     assert_same_solve(summary(xs, g, res), serial)
+
+
+def test_the_base_class_refuses_the_film_and_the_factory_builds_each_model():
+    """ehd3d.fsi.coupled_problem builds the subclass for the film (FSIProblem no longer swaps its
+    own class in __new__, which made problem and lubrication import each other)."""
+    msh, ct = slab(1.0, 0.01, lambda x: 0.1 + 0 * x, 10, 2, 1)
+    for model, cls in (("lubrication", LubricationProblem), ("stokes", FSIProblem), ("navier-stokes", FSIProblem)):
+        ph = Physics(L=1.0, H=0.01, mu=MU, rho=1e3, E=1e4, nu=0.3, p0=0.0, flux=5.0, fluid_model=model)
+        assert type(coupled_problem(msh, ct, ph, log=lambda *a: None)) is cls
+    ph = Physics(L=1.0, H=0.01, mu=MU, rho=1e3, E=1e4, nu=0.3, p0=0.0, flux=5.0, fluid_model="lubrication")
+    with pytest.raises(ValueError, match="coupled_problem"):
+        FSIProblem(msh, ct, ph)
