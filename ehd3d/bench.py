@@ -119,9 +119,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scene", default=str(ROOT / "scenes" / "fig3b-table1-wL.toml"))
     from geo.scene import LEVELS
 
-    from .validate import _positive_int
     ap.add_argument("--levels", nargs="+", default=["coarse", "medium"], choices=LEVELS)
-    ap.add_argument("--ranks", type=_positive_int, nargs="+", default=[2], help="MPI ranks, in [1, 256] (several: one run each)")
+    ap.add_argument("--ranks", type=cmdline.int_in(1, 256), nargs="+", default=[2], help="MPI ranks, in [1, 256] (several: one run each)")
     from geo.scene import LAYER_SOLVERS
     ap.add_argument("--layer-solvers", nargs="+", choices=LAYER_SOLVERS, default=None,
                     help="one run per layer solver (default: the scene's [solver] layer_solver)")

@@ -163,10 +163,10 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
                                    + f", nu = {scene.nu:g}")
     except ValueError as exc:
         model, note = "winkler", f"the paper's Winkler layer (the extended one does not apply: {exc})"
-    from geo.mesh import _x_nodes
+    from geo.mesh import x_nodes
     controls = {}
     for lv in (level, confirm):  # the base scene's nodes of each level (a designed layer's mesh grades alike)
-        xc = _x_nodes(scene, scene.mesh.counts(lv)) / (scene.kappa * 1e3 * scene.L)
+        xc = x_nodes(scene, scene.mesh.counts(lv)) / (scene.kappa * 1e3 * scene.L)
         xc[0], xc[-1] = -1.0 / scene.kappa, 1.0 / scene.kappa
         controls[lv] = xc
     return Plan(scene=scene, tables=tables, scene_file=str(scene_path), target=scene.target(),

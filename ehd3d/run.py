@@ -126,7 +126,7 @@ class RunConfig:
     @classmethod
     def resolve(cls, scene, design, *, scene_file, level, overrides, layer_solver, memory_limit_gb=None,
                 memory_estimate_mb=float("nan")):
-        """The configuration of ``scene`` (overrides already applied by _apply_overrides to its
+        """The configuration of ``scene`` (overrides already applied by apply_overrides to its
         sections) with the physical overrides ``overrides`` (nu, flow_factor, layer_ends,
         layer_sides) and the resolved ``layer_solver``."""
         ov = dict(overrides or {})
@@ -237,7 +237,7 @@ def _finite(name, value, lo, hi, lo_open=False, hi_open=False):
     return v
 
 
-def _apply_overrides(scene, overrides):
+def apply_overrides(scene, overrides):
     """A scene with [output] and [mesh] settings replaced (the scene dataclasses are frozen)."""
     import dataclasses
 
@@ -311,7 +311,7 @@ def prepare(scene_path, level=None, overrides=None, ranks=1, memory_limit_gb=Non
     import geo
     from geo import resources
     from geo.scene import LEVELS
-    scene, ov = _apply_overrides(geo.load(scene_path), overrides)
+    scene, ov = apply_overrides(geo.load(scene_path), overrides)
     level = level or scene.mesh.level
     if level not in LEVELS:
         raise ValueError(f"--level must be one of {', '.join(LEVELS)}; got {level!r}")

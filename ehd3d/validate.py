@@ -624,14 +624,6 @@ def plots(results, out: Path):
     save_figure(fig, out / "work_precision.png")
 
 
-def _positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1; got {text!r}") from None
-    if not 1 <= v <= 256:
-        raise argparse.ArgumentTypeError(f"must lie in [1, 256]; got {v}")
-    return v
 
 
 def _check(args):
@@ -660,7 +652,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", nargs="+", default=list(APPENDIX), help="scene names in scenes/ (without .toml)")
     ap.add_argument("--levels", nargs="+", default=["coarse", "medium", "fine"], choices=LEVELS,
                     help="mesh levels, coarse to fine (three or more give the observed order and GCI)")
-    ap.add_argument("--ranks", type=_positive_int, default=1, help="MPI ranks per run, in [1, 256]")
+    ap.add_argument("--ranks", type=cmdline.int_in(1, 256), default=1, help="MPI ranks per run, in [1, 256]")
     ap.add_argument("--out", default=str(ROOT / "results" / "validation"),
                     help="output directory (default results/validation; `make validate` writes validation/)")
     ap.add_argument("--reuse", action="store_true",
@@ -734,9 +726,9 @@ def _same_scene(info: dict, scene: Path, level: str) -> bool:
     changed scene file, e.g. other mesh counts, is not the same run)."""
     import geo
 
-    from .run import _apply_overrides
+    from .run import apply_overrides
     try:  # the run's own overrides (--thin-floor, ...) applied as the run applied them
-        now = _apply_overrides(geo.load(scene), info.get("overrides"))[0].to_dict()
+        now = apply_overrides(geo.load(scene), info.get("overrides"))[0].to_dict()
     except (ValueError, OSError):
         return False
     def norm(d):  # where the file was read from and what the run wrote do not change the solution

@@ -192,12 +192,12 @@ def main(argv=None) -> int:
                     help="also write the error-against-time plot (PNG)")
     ap.add_argument("--quick", action="store_true", help="fd-newton only up to n = 10001")
     args = ap.parse_args(argv)
-    from .cli import _CliError, _error, _os_reason, check_output_path
+    from .cli import check_output_path, os_reason
     try:
         if args.plot:  # before the benchmark runs, not after
             check_output_path(args.plot, "--plot")
-    except _CliError as exc:
-        _error(str(exc))
+    except cmdline.Refused as exc:
+        cmdline.error(exc)
         return cmdline.EXIT_REFUSED
     rows, tcurve = run(quick=args.quick)
     lrows = layer_rows()
@@ -213,8 +213,8 @@ def main(argv=None) -> int:
         try:
             plot(rows, args.plot)
         except OSError as exc:
-            _error(f"cannot write {args.plot}: {_os_reason(exc, args.plot)}")
-            return 1
+            cmdline.error(f"cannot write {args.plot}: {os_reason(exc, args.plot)}")
+            return cmdline.EXIT_FAILED
         print(f"wrote {args.plot}", file=sys.stderr)
     return 0
 

@@ -133,7 +133,7 @@ def write_atomic(path, text: str) -> Path:
     try:
         return write_text(path, text)
     except OSError as exc:  # it ran: a disk that fills, a directory removed meanwhile
-        raise Failed(f"cannot write {path}: {_os_reason(exc, path)}") from None
+        raise Failed(f"cannot write {path}: {os_reason(exc, path)}") from None
 
 
 def _existing_ancestor(p: Path) -> Path:
@@ -142,7 +142,7 @@ def _existing_ancestor(p: Path) -> Path:
     return p
 
 
-def _os_reason(exc: OSError, path) -> str:
+def os_reason(exc: OSError, path) -> str:
     """Why an OSError happened, in words about the user's path (not a temporary name)."""
     p = Path(os.path.abspath(os.path.expanduser(str(path))))
     anc = _existing_ancestor(p.parent)
@@ -517,7 +517,7 @@ def _cmd_figures(args) -> int:
     except OSError as exc:
         target = exc.filename if exc.filename and not os.path.basename(str(exc.filename)).startswith(".ehd-tmp") \
             else args.out
-        raise Failed(f"cannot write the figures into {args.out}: {_os_reason(exc, target)}") from None
+        raise Failed(f"cannot write the figures into {args.out}: {os_reason(exc, target)}") from None
     print(f"total {time.perf_counter() - t0:.2f} s for {len(names)} figure(s)")
     return 0
 
@@ -531,8 +531,6 @@ def _cmd_bench(args, extra) -> int:
     return 0 if rc is None else int(rc)
 
 
-# ehd_reduced.bench catches it around check_output_path (its refusal of --plot)
-_CliError = Refused
 
 
 # ------------------------------------------------------------ parser

@@ -61,7 +61,7 @@ EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130
 EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE  # 141
 
 __all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_REFUSED", "EXIT_INTERRUPTED", "EXIT_BROKEN_PIPE", "Refused", "Failed",
-           "ArgumentParser", "NEGATIVE_NUMBER", "error", "one_line", "outcome", "run", "Progress"]
+           "ArgumentParser", "NEGATIVE_NUMBER", "error", "int_in", "one_line", "outcome", "run", "Progress"]
 
 
 class Refused(Exception):
@@ -73,6 +73,20 @@ class Refused(Exception):
 class Failed(Exception):
     """The request ran and failed (exit 1); the message says where and why."""
     exit_code = EXIT_FAILED
+
+
+def int_in(lo: int, hi: int):
+    """An argparse ``type=`` for a whole number in [lo, hi] (its refusal names the range)."""
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a whole number in [{lo}, {hi}]; got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"must lie in [{lo}, {hi}]; got {v}")
+        return v
+    parse.__name__ = f"int in [{lo}, {hi}]"
+    return parse
 
 
 def one_line(message) -> str:

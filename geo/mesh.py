@@ -122,14 +122,14 @@ def build(scene, level: str | None = None, comm=None, msh_path=None) -> Geometry
     payload = None
     if comm.rank == 0:
         try:
-            x_nodes = _x_nodes(scene, counts)
-            payload = ("ok", x_nodes, exact(x_nodes), time.perf_counter() - t0)
+            xn = x_nodes(scene, counts)
+            payload = ("ok", xn, exact(xn), time.perf_counter() - t0)
         except ValueError as exc:
             payload = ("error", str(exc))
     payload = comm.bcast(payload, root=0)
     if payload[0] == "error":
         raise ValueError(payload[1])
-    _, x_nodes, raw, t_design = payload
+    _, xn, raw, t_design = payload
     z = _z_nodes(scene, counts)
     meta = dict(scene=scene.to_dict(), case=scene.case.name, system=scene.case.system, level=level,
                 counts={k: v for k, v in vars(counts).items() if v is not None},
@@ -137,7 +137,7 @@ def build(scene, level: str | None = None, comm=None, msh_path=None) -> Geometry
                             Delta_max_m=scene.Delta_max, regularisation=list(scene.design().regularisation)),
                 SI=dict(L=scene.L, H=scene.H, W=scene.W, E=scene.E, nu=scene.nu, mu=scene.mu, rho=scene.rho,
                         Q=scene.Q, p0=scene.p0))
-    geom = build_samples(x_nodes, raw, L=L, H=H, z=z, ny_fluid=counts.ny_fluid, ny_solid=counts.ny_solid,
+    geom = build_samples(xn, raw, L=L, H=H, z=z, ny_fluid=counts.ny_fluid, ny_solid=counts.ny_solid,
                          thin_floor=scene.mesh.thin_floor, comm=comm, exact=exact, msh_path=msh_path, meta=meta,
                          delta_max=scene.Delta_max * s)
     geom.info["timing"]["design_s"] = t_design
@@ -145,7 +145,7 @@ def build(scene, level: str | None = None, comm=None, msh_path=None) -> Geometry
     return geom
 
 
-def _x_nodes(scene, counts):
+def x_nodes(scene, counts):
     """x nodes (mm) of a level: the fixed grading map of the design (layout.x_map), exact ends."""
     s = 1.0 / LENGTH_SCALE
     des = scene.design()
@@ -153,9 +153,9 @@ def _x_nodes(scene, counts):
     kl = des.kappa * L
     X = layout.x_map([lambda x: des.xi_at(x / kl), lambda x: np.interp(x / kl, des.x, des.gap)],
                      -L, L, scene.mesh.x_grading)
-    x_nodes = layout.uniform_nodes(X, counts.nx)
-    x_nodes[0], x_nodes[-1] = -L, L
-    return x_nodes
+    xn = layout.uniform_nodes(X, counts.nx)
+    xn[0], xn[-1] = -L, L
+    return xn
 
 
 def edge_zone(scene) -> float | None:
@@ -184,7 +184,7 @@ def level_summary(scene, level: str | None = None) -> dict:
     edge zone and how many cells lie in it). Lengths in mm."""
     level = scene.mesh.level if level is None else level
     c = scene.mesh.counts(level)
-    x = _x_nodes(scene, c)
+    x = x_nodes(scene, c)
     dx = np.diff(x)
     out = dict(level=level, counts={k: v for k, v in vars(c).items() if v is not None},
                x=dict(grading=scene.mesh.x_grading, cells=int(dx.size), min_mm=float(dx.min()), max_mm=float(dx.max())),
