@@ -85,6 +85,8 @@ from dolfinx.fem.petsc import apply_lifting, assemble_matrix, create_matrix, cre
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from ehd_reduced.side_wall import C_NO_SLIP, side_wall_coefficient  # noqa: F401  (re-exported)
+
 from . import interface as itf
 from .coupling import fixed_point
 from .problem import FSIProblem, Result
@@ -94,42 +96,7 @@ SIDE_WALLS = ("corrected", "neglected")
 QUADRATURE_DEGREE = 8  # h^3 (Q2) times grad Q2 x grad Q2: exact enough for the rational k(h, b)
 
 
-# ------------------------------------------------------------------ side-wall layer
-def side_wall_coefficient(beta, terms: int = 200, bisections: int = 50) -> np.ndarray:
-    """Width of the no-slip side wall's flux deficit over h, c(b/h) (module docstring).
-
-    The roots of tan t = -beta t, t_n = n pi - delta_n with tan delta = beta (n pi - delta),
-    by bisection on delta in [0, pi/2); the integrals in closed form (s = 1 - y/h):
-    u_inf = (2 - A) s - s^2 (A = 1/(1 + beta)), <phi, phi> = 1/2 - sin 2t / 4t,
-    <1, phi> = (1 - cos t)/t, <s, phi> = (sin t - t cos t)/t^2,
-    <s^2, phi> = -cos t / t + 2 sin t / t^2 + 2 (cos t - 1)/t^3. Terms fall as t^-5: 200
-    terms leave 1e-10 of c, 50 bisections 1e-15 of pi/2 (one call on 161 wall nodes: 30 ms)."""
-    beta = np.atleast_1d(np.asarray(beta, dtype=float))
-    if np.any(beta < 0) or not np.all(np.isfinite(beta)):
-        raise ValueError("side_wall_coefficient: b/h must be finite and >= 0")
-    n = np.arange(1, terms + 1, dtype=float)[None, :]
-    b = beta[:, None]
-    lo = np.zeros((beta.size, terms))
-    hi = np.full_like(lo, np.pi / 2)
-    for _ in range(bisections):
-        mid = 0.5 * (lo + hi)
-        f = np.tan(mid) - b * (n * np.pi - mid)
-        lo = np.where(f < 0, mid, lo)
-        hi = np.where(f < 0, hi, mid)
-    t = n * np.pi - 0.5 * (lo + hi)
-    t = np.where(b == 0, n * np.pi, t)
-    A = 1.0 / (1.0 + b)
-    st, ct = np.sin(t), np.cos(t)
-    norm = 0.5 - np.sin(2 * t) / (4 * t)
-    one = (1 - ct) / t
-    i1 = (st - t * ct) / t**2
-    i2 = -ct / t + 2 * st / t**2 + 2 * (ct - 1) / t**3
-    a = ((2 - A) * i1 - i2) / norm
-    q_inf = (2 - A[:, 0]) / 2 - 1.0 / 3.0
-    return (a * one / t).sum(axis=1) / q_inf
-
-
-C_NO_SLIP = float(side_wall_coefficient(0.0, terms=20000)[0])  # 0.31512443814...
+# the side-wall layer's coefficient c(b/h): ehd_reduced.side_wall (the reduced model's films use it too)
 
 
 def conductance(h, b, mu):
