@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from ehd_reduced import cmdline
+from ehd_reduced import cmdline, names
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -124,7 +124,7 @@ def main(argv=None) -> int:
     from geo.scene import LAYER_SOLVERS
     ap.add_argument("--layer-solvers", nargs="+", choices=LAYER_SOLVERS, default=None,
                     help="one run per layer solver (default: the scene's [solver] layer_solver)")
-    ap.add_argument("--fluid-model", choices=("navier-stokes", "stokes", "lubrication"), default=None,
+    ap.add_argument("--fluid-model", choices=names.FLUID_MODELS, default=None,
                     help="override the scene's fluid model in every run")
     ap.add_argument("--out", default=str(ROOT / "results" / "bench3d"))
     ap.add_argument("--json", action="store_true")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ehd_reduced import cmdline
+from ehd_reduced import cmdline, names
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--thin-floor", type=float, help="override the mesh's thin-spot floor, in (0, 1) of max Delta")
     r.add_argument("--layer-ends", choices=LAYER_ENDS, help="override the layer's end faces")
     r.add_argument("--layer-sides", choices=LAYER_SIDES, help="override the layer's side faces (3D)")
-    r.add_argument("--fluid-model", choices=("navier-stokes", "stokes", "lubrication"),
+    r.add_argument("--fluid-model", choices=names.FLUID_MODELS,
                    help="override the scene's [fluid] model")
     r.add_argument("--layer-solver", choices=LAYER_SOLVERS,
                    help="override the scene's [solver] layer_solver (ldlt: MUMPS LDL^T; direct: MUMPS LU; "

@@ -76,7 +76,7 @@ class Physics:
     layer_rtol: float = 1e-10  # relative residual of the iterative layer solve
 
 
-FLUID_MODELS = ("navier-stokes", "stokes", "lubrication")
+from ehd_reduced.names import FLUID_MODELS  # noqa: E402  (spelled once)
 
 
 @dataclass

@@ -221,7 +221,7 @@ class RunConfig:
 
 OVERRIDES = ("fields", "png", "nu", "flow_factor", "thin_floor", "layer_ends", "layer_sides", "fluid_model",
              "layer_solver")
-FLUID_MODELS = ("navier-stokes", "stokes", "lubrication")
+from ehd_reduced.names import FLUID_MODELS  # noqa: E402  (spelled once)
 
 
 def _finite(name, value, lo, hi, lo_open=False, hi_open=False):

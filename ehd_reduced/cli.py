@@ -80,7 +80,8 @@ from .errors import MemoryLimitError
 from .formula import FUNCTIONS, Formula
 from .forward import METHODS
 
-SYSTEMS = ("table1", "table2")
+from . import names  # noqa: E402
+from .names import SYSTEMS  # noqa: E402  (spelled once)
 
 
 def _formula_arg(text):
@@ -553,9 +554,9 @@ def _layer_options(p, models):
     # the layer options default to None, so that one given where it does not apply is refused (_check_layer_options)
     p.add_argument("--width", type=_width_arg, default=None,
                    help="extended layer: W / L, the channel's half-width over L, > 0 or inf (default inf: the 2D slit)")
-    p.add_argument("--sides", choices=("free", "clamped", "rollers"), default=None,
+    p.add_argument("--sides", choices=names.SIDES, default=None,
                    help="extended layer at finite width: the layer's side faces (default free)")
-    p.add_argument("--ends", choices=("rollers", "free", "clamped"), default=None,
+    p.add_argument("--ends", choices=names.ENDS, default=None,
                    help="extended layer: its end faces (default rollers, as in the scenes)")
     p.add_argument("--layer-3d", action="store_true", default=None,
                    help="extended layer at finite width: the layer as one 3D elastic body (Q2, 40 x 2 x 14 cells) "

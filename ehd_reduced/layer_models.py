@@ -106,8 +106,7 @@ THRESHOLD = 0.01
 LEVEL_TOL = 0.01
 #: the 3D layer's cells (nx, ny, nz) as the layer map measured it (ehd_reduced.extended's default)
 DEFAULT_CELLS = (40, 2, 14)
-ENDS = ("rollers", "free", "clamped")  # as ehd_reduced.layer.ENDS
-SIDES = ("free", "clamped", "rollers")  # as ehd_reduced.layer.SIDES
+from .names import ENDS, SIDES  # noqa: E402  (spelled once)
 DATA_PATH = Path(__file__).resolve().parent / "data" / "layer_map.json"
 FORMAT = 1
 #: the map's classes: the slit and the side conditions at finite width with points in the map

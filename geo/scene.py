@@ -90,16 +90,12 @@ __all__ = ["Scene", "CaseSpec", "GeometrySpec", "BoundarySpec", "MeshSpec", "Cou
            "OutputSpec", "FluidSpec", "LayerSpec", "load", "loads", "from_dict", "dumps", "read_profile", "write_profile",
            "LEVELS", "SYSTEMS"]
 
-SYSTEMS = ("table1", "table2")
-#: Mesh levels, each refining every direction of the previous one by RATIO.
-LEVELS = ("coarse", "medium", "fine", "finer", "finest")
+# the named choices, spelled once (ehd_reduced.names); the mesh levels refine by RATIO
+from ehd_reduced.names import COUPLINGS, FLUID_MODELS, FLUID_SIDES, LAYER_SOLVERS, LEVELS, SYSTEMS  # noqa: E402
+from ehd_reduced.names import ENDS as LAYER_ENDS  # noqa: E402
+from ehd_reduced.names import SIDES as LAYER_SIDES  # noqa: E402
+
 RATIO = 2
-LAYER_ENDS = ("rollers", "free", "clamped")
-LAYER_SIDES = ("free", "clamped", "rollers")
-FLUID_SIDES = ("no-slip",)
-COUPLINGS = ("iqn-ils", "aitken")
-FLUID_MODELS = ("navier-stokes", "stokes", "lubrication")
-LAYER_SOLVERS = ("auto", "ldlt", "direct", "iterative")  # the one list (geo.resources, ehd3d take it)
 
 
 # ------------------------------------------------------------------ the tree

@@ -111,11 +111,9 @@ def part_facets(part: str, dimension: int, symmetry: bool) -> tuple[str, ...]:
     return tuple(names)
 
 
-#: Conditions on the layer's end faces (layer_inlet_end, layer_outlet_end): rollers u_x = 0.
-LAYER_ENDS = ("rollers", "free", "clamped")
-#: Conditions on the layer's side faces (solid_side, 3D): rollers u_z = 0.
-LAYER_SIDES = ("free", "clamped", "rollers")
-#: Conditions on the fluid's side walls (fluid_side, 3D).
-FLUID_SIDES = ("no-slip",)
-#: Coupling schemes on the interface (ehd3d.coupling).
-COUPLINGS = ("iqn-ils", "aitken")
+# Conditions on the layer's end faces (layer_inlet_end, layer_outlet_end; rollers u_x = 0) and side
+# faces (solid_side, 3D; rollers u_z = 0), on the fluid's side walls (fluid_side, 3D), and the
+# coupling schemes on the interface (ehd3d.coupling): ehd_reduced.names, spelled once.
+from ehd_reduced.names import COUPLINGS, FLUID_SIDES  # noqa: E402
+from ehd_reduced.names import ENDS as LAYER_ENDS  # noqa: E402
+from ehd_reduced.names import SIDES as LAYER_SIDES  # noqa: E402
