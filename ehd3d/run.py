@@ -10,7 +10,11 @@ Outputs (only what the scene asks for):
   with the film across the span, ``film="span"``); run.json ``gap_difference``,
   ``gap_difference_extended`` and ``gap_difference_extended_span`` hold their max and L2
   differences from the reference, ``extended_model`` and ``extended_model_span`` their
-  settings and time;
+  settings and time; ``reduced_auto`` is the model ``ehd_reduced.layer_models`` picks for
+  the run's layer (the cheapest the layer map expects within 1 % of the max gap: its
+  reason, expected error and ``column``, the CSV column that holds its gap; where it picks the
+  3D layer, that column is ``gap_extended_3d``, solved for this record), and
+  ``gap_difference_auto`` its actual difference from the reference;
 * ``gap_spanwise.csv`` (3D, ``[output] spanwise``): ``z`` (z*/L), ``gap_3d`` at x = 0,
   ``z_deformed`` (where the point is after the deformation, (z* + u_z)/L); gap_midplane.csv
   likewise ends with ``x_deformed`` (the gaps are read at the undeformed positions: at a
@@ -520,12 +524,45 @@ def _extended(config, info):
         info[key] = dict(error="nu = 1/2: the extended layer needs nu < 1/2") if ext is None else \
             dict(ext.layer_model, solve_time_s=ext.wall_time_s)
         out.append(ext)
+    out.append(_auto(config, info))
     return tuple(out)
 
 
-def _write_outputs(scene, pb, result, red, out: Path, info, comm, exts=(None, None)):
+#: the CSV column of each ehd_reduced.layer_models model's gap in gap_midplane.csv
+AUTO_COLUMNS = {"winkler": "gap_reduced", "plane-strain": "gap_extended", "product": "gap_extended",
+                "product-span": "gap_extended_span", "layer-3d": "gap_extended_3d"}
+
+
+def _auto(config, info):
+    """Record in info["reduced_auto"] the model ehd_reduced.layer_models picks for the run's layer
+    (and its CSV column); return its solution if no other column holds it (the 3D layer), else
+    None. A layer the rule cannot take (nu = 1/2) is recorded with the reason."""
+    import math
+
+    from ehd_reduced import layer_models as lm
+    try:
+        width = math.inf if config.dimension == 2 else config.W / config.L
+        layer = lm.Layer(nu=config.nu, ends=config.layer_ends, width=width,
+                         sides=None if config.dimension == 2 else config.layer_sides)
+        choice = lm.choose(layer, config.beta / config.kappa, config.kappa)
+    except ValueError as exc:
+        info["reduced_auto"] = dict(error=str(exc))
+        return None
+    info["reduced_auto"] = dict(choice.record(), column=AUTO_COLUMNS[choice.model])
+    if choice.model != "layer-3d":
+        return None
+    try:
+        ext = config.extended(film="span", layer_3d=tuple(choice.cells))
+    except Exception as exc:  # a comparison, never the reason a run fails
+        info["reduced_auto"]["error"] = f"{type(exc).__name__}: {exc}"
+        return None
+    info["reduced_auto"]["solve_time_s"] = ext.wall_time_s
+    return ext
+
+
+def _write_outputs(scene, pb, result, red, out: Path, info, comm, exts=(None, None, None)):
     from geo.parallel import agreed, on_root
-    ext, ext_span = exts
+    ext, ext_span, ext_3d = exts
     H = pb.phys.H
     kL = scene.kappa * pb.phys.L
     x_if, d_if = result.x_if, result.d_if
@@ -555,6 +592,12 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, exts=(None, No
     info["gap_max_3d"] = float(gm.max())
     ge = model(ext, "gap_extended", "gap_difference_extended")
     gs = model(ext_span, "gap_extended_span", "gap_difference_extended_span")
+    model(ext_3d, "gap_extended_3d", "gap_difference_extended_3d")
+    auto = info.get("reduced_auto") or {}
+    if auto.get("column") in cols:  # the auto pick's actual difference from this reference
+        g = vals[cols.index(auto["column"])]
+        info["gap_difference_auto"] = dict(max=float(np.abs(gm - g).max()),
+                                           relative=float(np.abs(gm - g).max() / np.abs(gm).max()))
     target = scene.target() if scene.layer is not None else None
     if target is not None:  # a given layer (ehd3d design's scene.toml): how far from the target it is
         gt = np.asarray(target(xm), dtype=float) * np.ones_like(xm)

@@ -117,3 +117,27 @@ def test_a_scene_and_its_overrides_resolve_into_one_frozen_configuration():
     d = cfg.to_dict()
     assert d["overrides"] == {"flow_factor": 2.0, "nu": 0.3, "layer_ends": "free", "png": False}
     assert "scene" not in d and "design" not in d and d["Q"] == pytest.approx(2.0 * base.Q, rel=1e-15)
+
+
+def test_run_records_the_reduced_model_that_auto_picks_and_its_actual_error(tmp_path):
+    """run.json's reduced_auto: the model ehd_reduced.layer_models picks for the run's layer (here the
+    3D layer, fig3b Table I at W = L/10 with free sides), solved for its own column
+    gap_extended_3d, and gap_difference_auto its difference from this run's gap, read from the
+    CSV here; the choice is the rule's for the scene's layer."""
+    from ehd_reduced import layer_models as lm
+    out = tmp_path / "r"
+    r = subprocess.run([sys.executable, "-m", "ehd3d", "run", str(ROOT / "scenes" / "fig3b-table1-wL10.toml"),
+                        "--level", "coarse", "--fluid-model", "lubrication", "--no-fields", "--no-png",
+                        "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    info = json.loads((out / "run.json").read_text())
+    auto = info["reduced_auto"]
+    want = lm.choose(lm.Layer(nu=0.46, width=0.1, sides="free"), info["beta"] / 0.2, 0.2)
+    assert auto["model"] == want.model == "layer-3d" and auto["column"] == "gap_extended_3d"
+    assert auto["expected_error"] == pytest.approx(want.expected_error)
+    with open(out / "gap_midplane.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    g3 = np.array([float(v["gap_3d"]) for v in rows])
+    ga = np.array([float(v["gap_extended_3d"]) for v in rows])
+    assert info["gap_difference_auto"]["relative"] == pytest.approx(np.abs(g3 - ga).max() / g3.max(), rel=1e-9)
+    assert 0 < info["gap_difference_auto"]["relative"] < 0.05
