@@ -66,12 +66,20 @@ def atomic_path(path):
     (mode 0644), on error it is removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".ehd-tmp-", suffix=path.suffix or ".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".ehd-tmp-", suffix=path.suffix or ".tmp")
+    except OSError as exc:
+        exc.filename = exc.filename or str(path)
+        raise
     os.close(fd)
     try:
         yield tmp
         os.chmod(tmp, 0o644)  # mkstemp creates 0600; outputs are meant to be read by others
         os.replace(tmp, path)
+    except OSError as exc:  # a write() that fails (a full disk) names no file: name the one being written
+        if not exc.filename:
+            exc.filename = str(path)
+        raise
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
