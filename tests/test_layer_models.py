@@ -438,3 +438,11 @@ def test_the_cell_study_covers_the_maps_tall_free_sides():
         p = POINTS[name]
         assert study[name]["delta_over_W"] == pytest.approx(p["delta_over_W"], rel=1e-12)
         assert study[name]["thickness"] == pytest.approx(p["thickness"], rel=1e-12)
+
+
+def test_the_readme_table_is_the_generated_one():
+    """README's "which model, where" table is markdown_table()'s output, not a copy that drifts."""
+    from ehd_reduced import layer_models as lm
+    readme = (ROOT / "README.md").read_text()
+    inside = readme.split("<!-- layer-model table: generated -->\n")[1].split("\n<!-- /layer-model table -->")[0]
+    assert inside.strip() == lm.markdown_table().strip()
