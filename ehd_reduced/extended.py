@@ -41,7 +41,7 @@ import numpy as np
 
 from . import _validate as v
 from . import layer as ly
-from . import model
+from . import memory, model
 from ._coef import coefficient
 from .errors import ChannelClosedError, ConvergenceError
 from .forward import ForwardResult
@@ -136,14 +136,23 @@ def cautions(beta, kappa, nu, width, sides, film, layer_3d=False):
 _LAYERS_3D: dict = {}
 
 
+def _check_degree(degree):
+    if isinstance(degree, bool) or not (isinstance(degree, (int, np.integer)) and 2 <= degree <= 16):
+        raise ValueError(f"degree must be an integer in [2, 16]; got {degree!r}")
+    return int(degree)
+
+
 def _check_layer_3d(layer_3d, width):
-    """None (off) or the 3D layer's (nx, ny, nz)."""
+    """None (off) or the 3D layer's (nx, ny, nz); its memory is checked by the solve against
+    max_memory (:func:`ehd_reduced.memory.estimate_layer_3d`: about 0.75 GB at the default
+    40 x 2 x 14 cells, growing as cells x (ny nz)^2), the range [1, 400] only bounds the counts."""
     if layer_3d is None or layer_3d is False:
         return None
     if not math.isfinite(float(width)):
         raise ValueError("layer_3d needs a finite width (W / L): the 2D slit's layer is the plane-strain one already")
     m = (40, 2, 14) if layer_3d is True else tuple(layer_3d)
-    if len(m) != 3 or not all(isinstance(n, (int, np.integer)) and 1 <= n <= 400 for n in m):
+    if len(m) != 3 or not all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) and 1 <= n <= 400
+                              for n in m):
         raise ValueError(f"layer_3d must be True or three cell counts (nx, ny, nz) in [1, 400]; got {layer_3d!r}")
     return tuple(int(n) for n in m)
 
@@ -186,7 +195,8 @@ def check_layer_args(nu, ends, width, sides):
 
 def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu, ends="rollers",
                    width=math.inf, sides="free", x=None, interp="pchip", degree=None, h_max=None,
-                   end_fraction=None, estimate=True, film="averaged", layer_3d=None) -> ExtendedResult:
+                   end_fraction=None, estimate=True, film="averaged", layer_3d=None,
+                   max_memory=None) -> ExtendedResult:
     """The forward problem with the extended layer (module docstring).
 
     Parameters as :func:`ehd_reduced.solve`, and
@@ -210,6 +220,12 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
         product of its plane responses, with the film across the span (film="span" is implied):
         for a layer thick against x_c, free at its sides, where the product misses by percents
         (a few seconds: the layer's banded Cholesky, then a fixed point of film solves).
+    max_memory : the memory limit, as :func:`ehd_reduced.solve`'s (:mod:`ehd_reduced.memory`): the
+        solve's estimated peak (:func:`ehd_reduced.memory.estimate_extended`: the layer's meshes,
+        the cross-sections, the film across the span, the 3D layer's banded Cholesky, the output
+        grid) is checked against it before anything large is allocated, once from the sizes
+        alone (the output grid, the 3D layer) and once with the layer's thickness (the mesh's
+        grading); MemoryLimitError names the largest part (``layer_3d`` and its cells).
     """
     t0 = time.perf_counter()
     gamma = v.positive("gamma", gamma)
@@ -223,13 +239,18 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
     if mesh3d is not None:
         film = "span"
     dq, dh, de = default_mesh(ends)
-    degree = dq if degree is None else degree
+    degree = dq if degree is None else _check_degree(degree)
     h_max = dh if h_max is None else v.in_range("h_max", h_max, 1e-4, 1.0)
     end_fraction = de if end_fraction is None else v.in_range("end_fraction", end_fraction, 1e-3, 1.0)
     lo, hi = -1.0 / kappa, 1.0 / kappa
     sampled = any(np.ndim(c) > 0 and not callable(c) for c in (xi, b_over_H))
     if x is None and sampled:
         raise ValueError("x is required when xi or b_over_H are given as samples")
+    n_out = 1001 if x is None else int(np.size(x))
+    what = f"solve(layer='extended'{'' if mesh3d is None else f', layer_3d={mesh3d!r}'}) on {n_out} points"
+    mem = dict(kappa=kappa, beta=beta, width=width, ends=ends, sides=sides, degree=degree, h_max=h_max,
+               end_fraction=end_fraction, estimate=bool(estimate), film=film, layer_3d=mesh3d)
+    memory.check_extended(what, n_out, max_memory, sizes_only=True, **mem)  # before anything is allocated
     xg = np.linspace(lo, hi, 1001) if x is None else v.grid("x", x, lo=lo, hi=hi)
     xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
     bb_c = coefficient("b_over_H", b_over_H, lo=lo, hi=hi, x=xg, interp=interp, allow_zero=True,
@@ -247,12 +268,16 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
         raise ValueError(f"width (W / L) must be at least 10 gamma = {10 * gamma:.3g} (W >= 10 H: the film of a "
                          f"wide channel, side walls corrected); got {width!r} (W = {width / gamma:.3g} H)")
     W = width / kappa  # the half-width in units of x_c
+    # the full estimate: the layer's thickness grades its mesh at the ends and sets the sections
+    lim = memory.check_extended(what, n_out, max_memory, xi_ends=tuple(xi_c(np.array([lo, hi]))),
+                                xi_min=float(np.min(xi_c(xg))), **mem)
 
     def run(q, hm, ef, m3=None):
         lay = _layer(delta, kappa, nu, ends, q, hm, ef)
         nodes = lay.mesh.nodes
         from .forward import solve as winkler
-        guess = winkler(xi_c, bb_c, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=nodes, rtol=1e-8).p
+        guess = winkler(xi_c, bb_c, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=nodes, rtol=1e-8,
+                        max_memory=lim).p
         kw = {}
         if finite and sides != "rollers":
             r = delta(nodes) / W
@@ -352,7 +377,7 @@ class _Flat:
 def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf,
                        sides="free", x=None, xi_floor=1e-3, regularize=True, accept=(), tol=1e-2, max_iter=30,
                        interp="pchip", degree=None, h_max=None, end_fraction=None, smooth=0.1, film="averaged",
-                       layer_3d=None):
+                       layer_3d=None, max_memory=None):
     """Inverse problem B with the extended layer: the profile xi (with beta, phi0, p0_bar) whose
     extended-model midplane gap meets the target.
 
@@ -371,6 +396,9 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     "miss": then the best layer found is returned with its miss in ``accepted`` (for a caller
     that judges the layer itself, as ehd3d's design loop does by the 3D solve). Parameters as
     :func:`ehd_reduced.inverse_b` and :func:`solve_extended`; ``tol`` relative to max target.
+    ``max_memory``: the memory limit (:func:`solve_extended`'s), checked before the design starts
+    for its loop (the layers it keeps in the caches, the finest mesh grading a design can have)
+    and by each forward solve.
     """
     from . import inverse as inv
     from .errors import InfeasibleTargetError
@@ -380,20 +408,27 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
     # the design shapes the layer within the end boundary layers: the finer mesh of the free and
     # clamped ends for every end condition, so that the design does not lean on the mesh
     dq, dh, de = default_mesh("free")
-    degree = dq if degree is None else degree
-    h_max = dh if h_max is None else h_max
-    end_fraction = de if end_fraction is None else end_fraction
+    degree = dq if degree is None else _check_degree(degree)
+    h_max = dh if h_max is None else v.in_range("h_max", h_max, 1e-4, 1.0)
+    end_fraction = de if end_fraction is None else v.in_range("end_fraction", end_fraction, 1e-3, 1.0)
     tol = v.in_range("tol", tol, 0.0, 1.0, lo_open=True)
     if not (isinstance(max_iter, int) and 1 <= max_iter <= 1000):
         raise ValueError(f"max_iter must be an integer in [1, 1000]; got {max_iter!r}")
     kappa = v.kappa(kappa)
+    mesh3d = _check_layer_3d(layer_3d, width)
+    n = 1001 if x is None else int(np.size(x))
+    memory.check_extended(
+        f"inverse_b(layer='extended'{'' if mesh3d is None else f', layer_3d={mesh3d!r}'}) on {n} points", n,
+        max_memory, problem="B", kappa=kappa, beta=v.positive("beta", beta), width=width, ends=ends, sides=sides,
+        degree=degree, h_max=h_max, end_fraction=end_fraction, estimate=False,
+        film="span" if mesh3d is not None else film, layer_3d=mesh3d)
     lo, hi = -1.0 / kappa, 1.0 / kappa
     xg = np.linspace(lo, hi, 1001) if x is None else v.grid("x", x, lo=lo, hi=hi)
     accept = (accept,) if isinstance(accept, str) else tuple(accept)
     accept_miss = "miss" in accept
     accept = tuple(a for a in accept if a != "miss")
     d0 = inv.inverse_b(gap, b_over_H, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=xg, xi_floor=xi_floor,
-                       regularize=regularize, accept=accept, interp=interp)
+                       regularize=regularize, accept=accept, interp=interp, max_memory=max_memory)
     target = np.asarray(d0.gap_target, float)
     scale = float(np.abs(target).max())
     if np.any(np.abs(target - 1.0) < 1e-9):
@@ -411,7 +446,7 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
         return b, th / b, solve_extended(th / b, d0.b_over_H_at, gamma=gamma, kappa=kappa, phi0=per_beta * b,
                                          p0_bar=d0.p0_bar, beta=b, nu=nu, ends=ends, width=width, sides=sides, x=xg,
                                          interp=interp, degree=degree, h_max=h_max, end_fraction=end_fraction,
-                                         estimate=False, film=film, layer_3d=layer_3d)
+                                         estimate=False, film=film, layer_3d=layer_3d, max_memory=max_memory)
     if math.isfinite(width) and sides != "rollers":
         # start nearer: a narrow section deflects s(0; Delta / W) times the plane-strain value
         W = width  # Delta / L over W / L
@@ -508,7 +543,7 @@ def _smooth(x, y, width):
 
 def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rollers", width=math.inf, sides="free",
                        x=None, b_cap=10.0, regularize=True, accept=(), tol=1e-3, interp="pchip", degree=None,
-                       h_max=None, end_fraction=None):
+                       h_max=None, end_fraction=None, max_memory=None):
     """Inverse problem A with the extended layer: the slip b/H (and p0_bar) that give a target
     midplane gap on a given layer xi.
 
@@ -530,6 +565,10 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
     Clamped ends are refused (the surface cannot move at a clamped end face: M is singular
     there). The width-averaged film only: the span film's midplane pressure depends on the
     slip across the whole span, not on the local slip alone.
+
+    ``max_memory``: the memory limit (:func:`solve_extended`'s), checked before the layer is
+    built: the layer, its dense surface compliance (nodes x free dofs, then nodes x nodes) and the
+    verifying forward solve.
     """
     from scipy.interpolate import BSpline
 
@@ -546,10 +585,15 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
     tol = v.in_range("tol", tol, 0.0, 1.0, lo_open=True)
     acc = inv._accept_arg(accept, "A", ("shift", "cap"))
     dq, dh, de = default_mesh(ends)
-    degree = dq if degree is None else degree
+    degree = dq if degree is None else _check_degree(degree)
     h_max = dh if h_max is None else v.in_range("h_max", h_max, 1e-4, 1.0)
     end_fraction = de if end_fraction is None else v.in_range("end_fraction", end_fraction, 1e-3, 1.0)
     lo, hi = -1.0 / kappa, 1.0 / kappa
+    n = 1001 if x is None else int(np.size(x))
+    what = f"inverse_a(layer='extended') on {n} points"
+    mem = dict(problem="A", kappa=kappa, beta=beta, width=width, ends=ends, sides=sides, degree=degree, h_max=h_max,
+               end_fraction=end_fraction, estimate=False, film="averaged", layer_3d=None)
+    memory.check_extended(what, n, max_memory, sizes_only=True, **mem)
     xg = inv._grid(x, kappa)
     g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
     xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
@@ -559,6 +603,8 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
     if finite and width / gamma < 10.0:
         raise ValueError(f"width (W / L) must be at least 10 gamma = {10 * gamma:.3g}; got {width!r}")
     W = width / kappa
+    memory.check_extended(what, n, max_memory, xi_ends=tuple(xi_c(np.array([lo, hi]))), xi_min=float(np.min(xi_c(xg))),
+                          **mem)
 
     def delta(z):
         return (beta / kappa) * xi_c(z)
@@ -644,5 +690,5 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
     bb_fn, steps, changing = inv._regularise_slip(raw_f, lo, hi, xg, b_cap, regularize, "A", why)
     fwd = solve_extended(xi_c, bb_fn, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, beta=beta, nu=nu, ends=ends,
                          width=width, sides=sides, x=xg, interp=interp, degree=degree, h_max=h_max,
-                         end_fraction=end_fraction, estimate=False)
+                         end_fraction=end_fraction, estimate=False, max_memory=max_memory)
     return inv._design("A", xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, acc, tol, xi_c, bb_fn)

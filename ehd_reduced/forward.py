@@ -191,7 +191,8 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
     """
     if layer != "winkler":
         return _solve_layer_model(layer, xi, b_over_H, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=x,
-                                  interp=interp, method=method, rtol=rtol, options=options)
+                                  interp=interp, method=method, rtol=rtol, max_memory=max_memory,
+                                  options=options)
     t0 = time.perf_counter()
     gamma = v.positive("gamma", gamma)
     kappa = v.kappa(kappa)

@@ -367,7 +367,8 @@ def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0,
             raise ValueError("nu is required for layer='extended' (the layer's Poisson ratio, in [0, 0.5))")
         return extended.inverse_a_extended(gap, xi, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=x, b_cap=b_cap,
                                            regularize=regularize, accept=accept, interp=interp,
-                                           **({} if tol is None else {"tol": tol}), **layer_options)
+                                           max_memory=max_memory, **({} if tol is None else {"tol": tol}),
+                                           **layer_options)
     if layer_options:
         raise ValueError(f"{', '.join(sorted(layer_options))}: not an option of inverse_a with layer='winkler' "
                          "(nu, ends, width, sides are the extended layer's: layer='extended')")
@@ -491,7 +492,8 @@ def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1
             raise ValueError(f"layer must be one of {', '.join(map(repr, extended.LAYER_MODELS))}; got {layer!r}")
         return extended.inverse_b_extended(gap, b_over_H, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=x,
                                            xi_floor=xi_floor, regularize=regularize, accept=accept, interp=interp,
-                                           **({} if tol is None else {"tol": tol}), **layer_options)
+                                           max_memory=max_memory, **({} if tol is None else {"tol": tol}),
+                                           **layer_options)
     if layer_options:
         raise ValueError(f"{', '.join(sorted(layer_options))}: not an option of inverse_b with layer='winkler' "
                          "(nu, ends, width, sides are the extended layer's: layer='extended')")
