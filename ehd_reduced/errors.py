@@ -6,6 +6,8 @@ request too large for the memory limit raises :class:`MemoryLimitError`.
 """
 from __future__ import annotations
 
+import math
+
 
 class ChannelClosedError(ValueError):
     """The gap g = 1 + a xi p reaches zero: the layer touches the bottom wall.
@@ -81,6 +83,21 @@ class ConvergenceError(RuntimeError):
     """A solver did not converge; the message says which and where it stopped."""
 
 
+#: the environment variable that sets the reduced model's memory limit (ehd_reduced.memory)
+ENV = "EHD_REDUCED_MAX_MEMORY"
+
+
+def fmt_bytes(n: float) -> str:
+    """A byte count in words: ``"749 MB"``, ``"unlimited"`` for infinity."""
+    if math.isinf(n):
+        return "unlimited"
+    for unit, size in (("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+
 class MemoryLimitError(MemoryError, ValueError):
     """The estimated memory of a request is above the limit (see :mod:`ehd_reduced.memory`).
 
@@ -89,7 +106,6 @@ class MemoryLimitError(MemoryError, ValueError):
     """
 
     def __init__(self, what: str, estimate: float, limit: float, hint: str = ""):
-        from .memory import ENV, fmt_bytes
         self.estimate = float(estimate)
         self.limit = float(limit)
         super().__init__(

@@ -58,7 +58,9 @@ __all__ = ["ENV", "limit", "check", "fmt_bytes", "parse_bytes", "estimate_solve"
            "element_count", "layer_sizes", "layer_3d_sizes", "estimate_layer_3d", "estimate_extended",
            "check_extended", "measure_extended"]
 
-ENV = "EHD_REDUCED_MAX_MEMORY"
+# ENV (the environment variable of the limit) and fmt_bytes live in ehd_reduced.errors, whose
+# MemoryLimitError words its message with them (errors imports nothing of this module)
+from .errors import ENV, fmt_bytes  # noqa: E402,F401  (re-exported: memory.ENV, memory.fmt_bytes)
 
 #: bytes per output-grid point common to every method (the ForwardResult's eight
 #: arrays, the coefficients evaluated on the grid, the temporaries of the result);
@@ -124,15 +126,6 @@ def limit(max_memory=None) -> float:
         except ValueError as exc:
             raise ValueError(f"environment variable {ENV}: {exc}") from None
     return 0.5 * _physical_memory()
-
-
-def fmt_bytes(n: float) -> str:
-    if math.isinf(n):
-        return "unlimited"
-    for unit, size in (("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if n >= size:
-            return f"{n / size:.3g} {unit}"
-    return f"{n:.0f} B"
 
 
 def check(what: str, estimate: float, max_memory=None, hint: str = "") -> float:
