@@ -179,6 +179,16 @@ def estimate_inverse(problem: str, points: int) -> float:
     return PER_INVERSE_POINT / 2 * (points + 8001) + estimate_solve(points, "auto")
 
 
+
+#: what the two measuring subprocesses share: the process's memory from /proc and the test layer
+_MEASURE_PRELUDE = """def status(key):
+    with open('/proc/self/status') as f:
+        for line in f:
+            if line.startswith(key + ':'):
+                return int(line.split()[1]) * 1024
+xi = lambda z: 0.6 + 0.4 * np.cos(0.5 * z)
+"""
+
 def measure(method: str, points: int, problem: str | None = None, **options) -> dict:
     """Peak RSS (bytes) of one solve (or inverse ``problem``) on ``points`` points in a fresh process,
     against the estimate: dict(method, n, estimate, measured, ratio). ``options``: the solver's.
@@ -195,13 +205,7 @@ import ehd_reduced as er
 from ehd_reduced import memory
 n, method, problem, options = {points!r}, {method!r}, {problem!r}, {options!r}
 x = np.linspace(-5, 5, n)
-def status(key):
-    with open('/proc/self/status') as f:
-        for line in f:
-            if line.startswith(key + ':'):
-                return int(line.split()[1]) * 1024
-xi = lambda z: 0.6 + 0.4 * np.cos(0.5 * z)
-b = lambda z: 3.0 * np.exp(-(z - 1.0) ** 2)
+{_MEASURE_PRELUDE}b = lambda z: 3.0 * np.exp(-(z - 1.0) ** 2)
 target = lambda z: 2 - 0.95 * np.tanh(z)
 kw = dict(gamma=2e-4, kappa=0.2, max_memory='inf')
 def run(xg):
@@ -641,13 +645,7 @@ def measure_extended(points: int = 1001, **options) -> dict:
 import json, numpy as np
 from ehd_reduced import extended, memory, layer
 n, options = {points!r}, {options!r}
-def status(key):
-    with open('/proc/self/status') as f:
-        for line in f:
-            if line.startswith(key + ':'):
-                return int(line.split()[1]) * 1024
-xi = lambda z: 0.6 + 0.4 * np.cos(0.5 * z)
-kw = dict(gamma=2e-4, kappa=0.2, phi0=8e-6, p0_bar=30.0, beta=0.02, nu=0.45, max_memory='inf')
+{_MEASURE_PRELUDE}kw = dict(gamma=2e-4, kappa=0.2, phi0=8e-6, p0_bar=30.0, beta=0.02, nu=0.45, max_memory='inf')
 est = []
 check = memory.check_extended
 def record(what, points, max_memory=None, **o):
