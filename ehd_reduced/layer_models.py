@@ -443,12 +443,14 @@ def build_table(csv_path, cells_csv=None) -> dict:
 
 
 def _rel(path):
+    """``path`` relative to the checkout that holds it (the nearest directory above it with a
+    pyproject.toml), so that the provenance does not depend on where the package is installed
+    (a test in a virtual environment reads the checkout's CSV)."""
     path = Path(path).resolve()
-    root = Path(__file__).resolve().parent.parent
-    try:
-        return str(path.relative_to(root))
-    except ValueError:
-        return str(path)
+    for root in path.parents:
+        if (root / "pyproject.toml").is_file():
+            return str(path.relative_to(root))
+    return str(path)
 
 
 _TABLE = None
