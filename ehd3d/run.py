@@ -41,6 +41,7 @@ leaves a previous result as it was (or, if DIR held none, only its
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
 import sys
@@ -537,8 +538,6 @@ def _auto(config, info):
     """Record in info["reduced_auto"] the model ehd_reduced.layer_models picks for the run's layer
     (and its CSV column); return its solution if no other column holds it (the 3D layer), else
     None. A layer the rule cannot take (nu = 1/2) is recorded with the reason."""
-    import math
-
     from ehd_reduced import layer_models as lm
     try:
         width = math.inf if config.dimension == 2 else config.W / config.L
@@ -660,18 +659,11 @@ def _check_space(out: Path, need: int, comm):
     have = on_root(comm, free)
     if have < need:
         from geo.parallel import RunError
-        target = _target_of(out)
+        from ehd_reduced._io import build_target
+        target = build_target(out) or out
         raise RunError(f"{target}: not enough free space for this run's outputs: about {need / 2**20:.3g} MB needed, "
                        f"{have / 2**20:.3g} MB free on its file system; free some space, choose another --out, or "
                        f"leave the field files out (--no-fields); nothing was written, {target} is as it was", code=1)
-
-
-def _target_of(build: Path) -> Path:
-    """The output directory that the build directory ``build`` will become (its marker)."""
-    try:
-        return Path(json.loads((Path(build) / ".ehd-output").read_text())["target"])
-    except (OSError, ValueError, KeyError):
-        return Path(build)
 
 
 def _write_fields(pb, out: Path, comm):

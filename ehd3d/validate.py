@@ -694,7 +694,7 @@ def main(argv=None) -> int:
 def replot(out) -> int:
     """Rewrite report.md, gap_midplane.png and work_precision.png of the validation in ``out``
     from its summary.json and runs (no run, no model evaluated again), swapped in whole."""
-    from ehd_reduced._io import OutputDir, OutputError, check_output_dir, output_tool
+    from ehd_reduced._io import MARKER, OutputDir, OutputError, check_output_dir, output_tool
     try:
         target = check_output_dir(out, "--out")
         if output_tool(target) != "ehd3d validate" or not (target / "summary.json").is_file():
@@ -710,7 +710,7 @@ def replot(out) -> int:
     ranks = next((json.loads(p.read_text()).get("ranks") for p in sorted((target / "runs").glob("*/run.json"))), 1)
     with od:
         for name in os.listdir(target):
-            if name in (".ehd-output", "report.md", "gap_midplane.png", "work_precision.png", "design"):
+            if name in (MARKER, "report.md", "gap_midplane.png", "work_precision.png", "design"):
                 continue
             src = target / name
             (shutil.copytree if src.is_dir() else shutil.copy2)(src, od.tmp / name)

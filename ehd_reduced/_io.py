@@ -235,6 +235,15 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
+def build_target(build) -> Path | None:
+    """The output directory that the build directory ``build`` will become (its marker), or None
+    if it holds no readable marker."""
+    try:
+        return Path(json.loads((Path(build) / MARKER).read_text(encoding="utf-8"))["target"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def describe_os_error(exc: OSError) -> str:
     """One line for an OSError met while writing: the path (a file in a build directory
     named by where it would have gone: ``DIR/gap.png``, not ``.ehd-new-x/gap.png``) and the
@@ -248,9 +257,8 @@ def describe_os_error(exc: OSError) -> str:
     for i, part in enumerate(path.parts):
         if part.startswith(".ehd-new-") or part.startswith(".ehd-tmp-"):
             build = Path(*path.parts[:i + 1])
-            try:
-                target = Path(json.loads((build / MARKER).read_text(encoding="utf-8"))["target"])
-            except (OSError, ValueError, KeyError, TypeError):
+            target = build_target(build)
+            if target is None:
                 if part.startswith(".ehd-tmp-"):  # a file written atomically beside its final name
                     stem = Path(*path.parts[:i])
                     return f"{stem}: {reason} (while writing a file there; nothing half-written was left)"
