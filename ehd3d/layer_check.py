@@ -103,14 +103,14 @@ def reduced(delta, kappa, nu, W, ends, sides, x, z):
     plane-strain layer's response (relative to Winkler) times the section shape s(z; Delta/W)."""
     from ehd_reduced import extended as ex
     degree, h_max, end_fraction = ex.default_mesh(ends)
-    lay = ex._layer(delta, kappa, nu, ends, degree, h_max, end_fraction)
+    lay = ex.discrete_layer(delta, kappa, nu, ends, degree, h_max, end_fraction)
     nodes = lay.mesh.nodes
     w = lay.solve(np.ones(len(nodes))) / delta(nodes)  # Layer.solve is Delta p for Winkler's layer
     wx = lay.interpolate(w, x)
     if sides == "rollers":
         return wx
     r = delta(nodes) / W
-    sec = ex._section(float(r.min()), float(r.max()), nu, sides, max(8, degree + 2))
+    sec = ex.cross_section(float(r.min()), float(r.max()), nu, sides, max(8, degree + 2))
     s = np.array([float(sec.shape_at(float(delta(np.array([xx]))[0] / W), np.array([zz / W]))[0])
                   for xx, zz in zip(x, z)])
     return wx * s

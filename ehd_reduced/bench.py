@@ -106,10 +106,7 @@ def layer_rows():
                                            layer_3d=film == "3d" or None, **kw)
 
         def cold():
-            extended._LAYERS.clear()
-            layer._SECTIONS.clear()
-            extended._section.cache_clear()
-            extended._LAYERS_3D.clear()
+            extended.clear_caches()
             return ext()
         _, t_cold = _timed(cold, min_runs=3, min_time=0.0)
         r, t_warm = _timed(ext, min_runs=5 if film == "averaged" else 3)

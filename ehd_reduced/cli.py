@@ -224,13 +224,16 @@ def _extremes(label, x, y, fmt="{:.4g}"):
 # ------------------------------------------------------------ commands
 def _cmd_design(args) -> int:
     _check_layer_options(args)
-    if args.layer_model == "extended" and args.n is not None:
-        raise Refused(f"--n {args.n}: the extended design runs on the case's 1001-point grid (--n applies to "
-                      "--layer-model winkler only)")
     if args.output is not None:
         check_output_path(args.output, "-o")
-    if args.layer_model == "extended":
-        return _design_extended(args)
+    choice = None
+    if args.layer_model != "winkler":
+        choice = _design_choice(args)
+        if choice is not None and choice.model != "winkler":
+            if args.n is not None:
+                raise Refused(f"--n {args.n}: the {choice.model} design runs on the case's 1001-point grid (--n "
+                              "applies to the paper's Winkler design only)")
+            return _design_extended(args)
     if args.n is not None:  # the grid itself is allocated here, so check before it is
         memory.check(f"design --case {args.case} on {args.n} points", memory.estimate_inverse("B", args.n))
     x = None if args.n is None else np.linspace(-1.0 / cases.KAPPA, 1.0 / cases.KAPPA, args.n)
@@ -242,6 +245,7 @@ def _cmd_design(args) -> int:
              solver_message=res.forward.message, n=int(res.x.size))
     cap = cases.CAPTIONS[args.case]
     lines = [f"case {res.name}: {res.title} (system {res.system})",
+             *_model_lines(choice, d, "the paper's design with the Winkler layer"),
              f"  steps: {'; '.join(res.steps)}",
              f"  beta = {res.beta:.4g}, phi0 = {res.phi0:.4g}, p0_bar = {res.p0_bar:.4g}, "
              f"gamma = {res.gamma:.4g}, kappa = {res.kappa:.4g}",
@@ -298,11 +302,13 @@ def _check_layer_options(args):
                 " (design with the Winkler layer is the paper's, at the system's nu; predict takes --nu)"
             raise Refused(f"{flag} applies to --layer-model extended only{extra}")
         return
-    if args.layer_model == "auto":
+    if args.layer_model != "extended":
         for flag in ("--film", "--layer-3d"):
             if flag in given:
-                raise Refused(f"{flag} does not apply with --layer-model auto, which chooses the film and the 3D "
-                              f"layer itself; name the model (--layer-model extended {flag} ...) to choose them")
+                why = ("which chooses the film and the 3D layer itself" if args.layer_model == "auto" else
+                       "a model with its own film and layer")
+                raise Refused(f"{flag} does not apply with --layer-model {args.layer_model}, {why}; name the model "
+                              f"instead (--layer-model product-span for the span film, layer-3d for the 3D layer)")
     slit = args.width is None or not math.isfinite(args.width)
     if slit:
         w = "--width inf (the default)" if args.width is None else "--width inf"
@@ -320,20 +326,6 @@ def _check_layer_options(args):
         raise Refused("--film span does not apply with --sides rollers: the layer on side rollers deflects in plane "
                       "strain, uniform across the span, and so is the film (give --film averaged, no --film, or "
                       "--sides free|clamped)")
-
-
-def _layer_settings(args, system):
-    """The extended layer's settings with the defaults filled in (as the library takes them)."""
-    nu = system.nu if args.nu is None else args.nu
-    width = math.inf if args.width is None else args.width
-    sides = "free" if args.sides is None else args.sides
-    out = dict(nu=nu, ends="rollers" if args.ends is None else args.ends, width=width,
-               sides=sides if math.isfinite(width) else None)
-    if math.isfinite(width):
-        out["film"] = "averaged" if args.film is None else args.film
-        if args.layer_3d:
-            out["film"], out["layer_3d"] = "span", True
-    return out
 
 
 def _json_settings(settings):
@@ -380,9 +372,50 @@ def _layer_3d_done(lm, wall):
             f"steps; {wall:.1f} s in all (with the error estimate's coarser layer)")
 
 
+def _front_layer(args, sysm):
+    """The front's ``layer`` and physics keywords from the command line (ehd_reduced.front)."""
+    physics = dict(nu=sysm.nu if args.nu is None else args.nu, ends=args.ends, width=args.width, sides=args.sides)
+    if args.layer_model == "extended":
+        physics.update(film=args.film, layer_3d=True if args.layer_3d else None)
+    return (None if args.layer_model == "auto" else args.layer_model), physics
+
+
+def _design_choice(args):
+    """The model a layer design of the case takes (ehd_reduced.layer_models.choose), or None for a
+    case that is not a layer design (its pipeline is the paper's)."""
+    from . import front, layer_models as lm, params
+    if args.case not in _LAYER_DESIGNS:
+        if args.layer_model not in ("auto", "winkler"):
+            raise Refused(f"--case {args.case}: it has no layer design for its gap (it is a forward or slip case); "
+                          f"--layer-model {args.layer_model} designs {', '.join(_LAYER_DESIGNS)}")
+        return None
+    sysm = params.system(args.system)
+    start = sysm.dimensionless()
+    model, physics = _front_layer(args, sysm)
+    spec = front.layer_of(model, **physics)
+    lm.check_width(spec.width, start.gamma)
+    return lm.choose(spec, start.beta / start.kappa, start.kappa)
+
+
+#: the paper's cases whose design is a layer for a target gap (inverse B)
+_LAYER_DESIGNS = ("fig2b", "fig3b", "fig4b", "fig5b", "fig6a", "fig6b")
+
+
+def _model_lines(choice, d, winkler_text):
+    """The summary's lines for the layer model used (and d's layer_model record)."""
+    if choice is None:
+        d["layer_model"] = dict(model="winkler", reason=winkler_text, expected_error=None)
+        return [f"  layer model: winkler ({winkler_text})"]
+    rec = choice if isinstance(choice, dict) else choice.record()
+    d["layer_model"] = {k: rec[k] for k in ("model", "reason", "expected_error", "cells", "holds", "extrapolated",
+                                            "alternatives", "mesh_change") if k in rec}
+    exp = rec.get("expected_error")
+    exp = "not estimated" if exp is None else f"{100 * exp:.2g} % of the max gap"
+    return [f"  layer model: {rec['model']}, expected error {exp}", f"    why: {rec['reason']}"]
+
+
 def _cmd_predict(args) -> int:
-    from . import params
-    from .forward import solve
+    from . import front, params
     _check_layer_options(args)
     if args.output is not None:
         check_output_path(args.output, "-o")
@@ -392,78 +425,71 @@ def _cmd_predict(args) -> int:
     kw = dict(gamma=res.gamma, kappa=res.kappa, phi0=res.phi0, p0_bar=res.p0_bar, x=res.x)
     if args.nu is not None and args.nu != sysm.nu:
         kw["phi0"] = _phi0_for_nu(res.phi0, sysm, args.nu)
-    settings = _layer_settings(args, sysm)
-    choice = None
-    if args.layer_model == "auto":  # the model the layer map expects to hold (ehd_reduced.layer_models)
-        from . import layer_models as lm
-        layer = lm.Layer(nu=settings["nu"], ends=settings["ends"], width=settings["width"], sides=settings["sides"])
-        choice = lm.choose(layer, res.beta / res.kappa, res.kappa)
-        chosen = lm.solve_keywords(choice, layer)
-        if chosen["layer"] == "winkler":
-            settings = dict(nu=settings["nu"], note="the Winkler layer has no thickness, end or side effects")
-        else:
-            chosen.pop("layer")
-            settings = {k: v for k, v in chosen.items() if v is not None}
-            if settings.get("layer_3d"):
-                settings["layer_3d"] = True if tuple(settings["layer_3d"]) == lm.DEFAULT_CELLS else settings["layer_3d"]
-    if args.layer_model == "winkler" or (choice is not None and choice.model == "winkler"):
-        with _progress("predict", args):
-            r = solve(res.xi_at, res.b_over_H_at, **kw)
-        settings = dict(nu=settings["nu"], note="the Winkler layer has no thickness, end or side effects")
-    else:
-        with _progress("predict", args, settings) as pr:
-            r = solve(res.xi_at, res.b_over_H_at, layer="extended", beta=res.beta, **settings, **kw)
-            if settings.get("layer_3d"):
-                pr.done(_layer_3d_done(r.layer_model, time.perf_counter() - t0))
+    model, physics = _front_layer(args, sysm)
+    spec = front.layer_of(model, **physics)
+    from . import layer_models as lm
+    lm.check_width(spec.width, res.gamma)
+    choice = lm.choose(spec, res.beta / res.kappa, res.kappa)
+    settings = _settings_of(choice, spec)
+    with _progress("predict", args, settings) as pr:
+        r = front.solve(res.xi_at, res.b_over_H_at, **kw, layer=spec, beta=res.beta)
+        if choice.model == "layer-3d":
+            pr.done(_layer_3d_done(r.layer_model, time.perf_counter() - t0))
     wall = time.perf_counter() - t0
-    d = dict(case=res.name, system=args.system, layer_model=args.layer_model, settings=_json_settings(settings),
+    d = dict(case=res.name, system=args.system, settings=_json_settings(settings),
              x=r.x, gap=r.gap, p=r.p, solve_time_s=wall, pressure_drop=r.pressure_drop,
              beta=res.beta, phi0=kw["phi0"], p0_bar=res.p0_bar, message=r.message)
-    lines = [f"case {res.name} (system {args.system}), its paper design under the {args.layer_model} layer",
+    lines = [f"case {res.name} (system {args.system}), its paper design under the {choice.model} layer model",
+             *_model_lines(r.layer_model, d, ""),
              f"  nu = {settings['nu']:g}" + (f", ends {settings['ends']}, W / L = {_width_text(settings)}"
                                              if "ends" in settings else ""),
              _extremes("midplane gap", r.x, r.gap),
              f"  gap at the inlet {r.gap[0]:.5g}, at x = 0 {np.interp(0.0, r.x, r.gap):.5g}, at the outlet {r.gap[-1]:.5g}",
              f"  pressure drop = {r.pressure_drop:.6g}",
              f"  solve time {1e3 * wall:.1f} ms ({r.message})"]
-    lines += [f"  caution: {c}" for c in getattr(r, "layer_model", {}).get("cautions", ())]
-    d["cautions"] = list(getattr(r, "layer_model", {}).get("cautions", ()))
-    if choice is not None:
-        d["layer_model"] = choice.record()
-        exp = ("not estimated" if choice.expected_error is None else
-               f"{100 * choice.expected_error:.2g} % of the max gap")
-        lines[0] = (f"case {res.name} (system {args.system}), its paper design under the layer model auto picked: "
-                    f"{choice.model}")
-        lines.insert(1, f"  expected error {exp}: {choice.reason}")
     _emit(args, d, "\n".join(lines))
     return 0
 
 
+def _settings_of(choice, spec):
+    """The layer's settings as the summary and the JSON show them."""
+    from . import layer_models as lm
+    if choice.model == "winkler":
+        return dict(nu=spec.nu, note="the Winkler layer has no thickness, end or side effects")
+    out = dict(nu=spec.nu, ends=spec.ends, width=spec.width, sides=spec.sides)
+    if math.isfinite(spec.width):
+        out["film"] = lm.MODELS[choice.model].film
+        if choice.model == "layer-3d":
+            out["layer_3d"] = list(choice.cells)
+    return out
+
+
 def _design_extended(args) -> int:
-    from . import params
-    from .extended import inverse_b_extended
+    from . import front, params
     res = cases.run(args.case, args.system)
-    if res.gap_target is None or args.case in ("fig4a", "fig5a"):
-        raise Refused(f"--case {args.case}: it has no layer design for its gap (it is a forward or slip case); "
-                      "--layer-model extended designs fig2b, fig3b, fig4b, fig5b, fig6a, fig6b")
     sysm = params.system(args.system)
-    settings = _layer_settings(args, sysm)
+    model, physics = _front_layer(args, sysm)
+    spec = front.layer_of(model, **physics)
     start = sysm.dimensionless()
-    phi0 = start.phi0 if settings["nu"] == sysm.nu else _phi0_for_nu(start.phi0, sysm, settings["nu"])
+    phi0 = start.phi0 if spec.nu == sysm.nu else _phi0_for_nu(start.phi0, sysm, spec.nu)
+    from . import layer_models as lm
+    settings = _settings_of(lm.choose(spec, start.beta / start.kappa, start.kappa), spec)
     t0 = time.perf_counter()
     with _progress("design", args, settings):
-        des = inverse_b_extended(res.gap_target, res.b_over_H_at, gamma=start.gamma, kappa=start.kappa, phi0=phi0,
-                                 beta=start.beta, x=res.x, **settings)
+        des = front.inverse_b(res.gap_target, res.b_over_H_at, gamma=start.gamma, kappa=start.kappa, phi0=phi0,
+                              beta=start.beta, x=res.x, layer=spec)
     wall = time.perf_counter() - t0
     scale = float(np.abs(des.gap_target).max())
-    d = dict(case=res.name, system=args.system, layer_model="extended", settings=_json_settings(settings),
+    d = dict(case=res.name, system=args.system, settings=_json_settings(settings),
              beta=des.beta,
              phi0=des.phi0, p0_bar=des.p0_bar, gamma=des.gamma, kappa=des.kappa,
              regularisation=list(des.regularisation), target_error=des.target_error,
              relative_error=des.target_error / scale, tol=des.tol, design_time_s=wall, x=des.x, xi=des.xi,
              b_over_H=des.b_over_H, gap=des.gap, gap_target=des.gap_target,
              paper_design=dict(beta=res.beta, p0_bar=res.p0_bar, xi=res.xi))
-    lines = [f"case {res.name}: {res.title} (system {args.system}), layer designed with the extended layer model",
+    lines = [f"case {res.name}: {res.title} (system {args.system}), layer designed with the "
+             f"{des.layer_model['model']} layer model",
+             *_model_lines(des.layer_model, d, ""),
              f"  nu = {settings['nu']:g}, ends {settings['ends']}, W / L = {_width_text(settings)}",
              f"  beta = {des.beta:.4g} (paper's Winkler design {res.beta:.4g}), phi0 = {des.phi0:.4g}, "
              f"p0_bar = {des.p0_bar:.4g}",
@@ -535,7 +561,12 @@ def _cmd_bench(args, extra) -> int:
 
 
 # ------------------------------------------------------------ parser
-def _case_options(p, models=("winkler", "extended")):
+#: the --layer-model choices: auto (the default), the models of ehd_reduced.layer_models, and
+#: extended (the spelling of earlier releases, with --film and --layer-3d)
+LAYER_MODEL_CHOICES = ("auto", "winkler", "plane-strain", "product", "product-span", "layer-3d", "extended")
+
+
+def _case_options(p, models=LAYER_MODEL_CHOICES):
     """--case, --system, --json, -o and the layer options: what design and predict share."""
     p.add_argument("--case", required=True, choices=cases.NAMES, metavar="NAME",
                    help=f"case name, one of: {', '.join(cases.NAMES)}")
@@ -546,11 +577,11 @@ def _case_options(p, models=("winkler", "extended")):
 
 
 def _layer_options(p, models):
-    auto = (" or auto (the model the layer map expects to hold within 1 %% of the max gap for this layer, "
-            "with its expected error: ehd_reduced.layer_models)") if "auto" in models else ""
-    p.add_argument("--layer-model", choices=models, default="winkler",
-                   help="the layer: winkler (the paper's, default), extended (its elasticity, end and side "
-                        "conditions: ehd_reduced.extended)" + auto)
+    p.add_argument("--layer-model", choices=models, default="auto",
+                   help="the layer model: auto (default: the cheapest model the layer map expects within 1 %% of "
+                        "the max gap for this layer, printed with its expected error and why: "
+                        "ehd_reduced.layer_models), winkler (the paper's), plane-strain, product, product-span, "
+                        "layer-3d, or extended (with --film and --layer-3d, as in earlier releases)")
     # the layer options default to None, so that one given where it does not apply is refused (_check_layer_options)
     p.add_argument("--width", type=_width_arg, default=None,
                    help="extended layer: W / L, the channel's half-width over L, > 0 or inf (default inf: the 2D slit)")
@@ -599,7 +630,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("predict", help="midplane gap of a case's paper design under a layer model",
                         description="The midplane gap of a paper case's design (the Winkler inverse-B layer) "
                                     "under the chosen layer model.")
-    _case_options(pr, ("winkler", "extended", "auto"))
+    _case_options(pr)
     pr.set_defaults(handler=_cmd_predict)
 
     s = sub.add_parser("solve", help="forward problem for formulas xi(x) and b/H(x)",

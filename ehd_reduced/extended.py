@@ -65,14 +65,14 @@ class ExtendedResult(ForwardResult):
 
 
 @functools.lru_cache(maxsize=32)
-def _section(r_lo, r_hi, nu, sides, degree):
+def cross_section(r_lo, r_hi, nu, sides, degree):
     return ly.CrossSection((r_lo, r_hi), nu=nu, sides=sides, degree=degree)
 
 
 _LAYERS: dict = {}
 
 
-def _layer(delta, kappa, nu, ends, degree, h_max, end_fraction):
+def discrete_layer(delta, kappa, nu, ends, degree, h_max, end_fraction):
     """The discretised layer, reused while the same layer is solved again (flow sweeps, designs):
     keyed by its settings and its thickness at the mesh's nodes."""
     half = 1.0 / kappa
@@ -98,42 +98,15 @@ def default_mesh(ends):
     return (4, 0.1, 0.25) if ends == "rollers" else (8, 0.05, 0.05)
 
 
-def cautions(beta, kappa, nu, width, sides, film, layer_3d=False):
-    """Where the extended model is known to miss (``docs/layer-map.png``, ``ehd3d layer-check``):
-    short notes for a result's ``layer_model["cautions"]``; empty where the references hold it
-    within about 1 % of the max gap."""
-    out = []
-    if not math.isfinite(width) or sides == "rollers":
-        return out
-    thick, dw, wx = beta / kappa, beta / width, width / kappa  # Delta_max / x_c, Delta_max / W, W / x_c
-    if layer_3d:
-        if sides == "free" and dw > 1.0:
-            out.append(f"free side faces taller than the channel is wide (Delta_max / W = {dw:.3g}): the 3D layer needs "
-                       "more cells through the thickness than the default 2 (fig6a Table II at W = L/10: 5.9, 3.2, "
-                       "2.7, 2.5 % of the max gap with 2, 4, 6, 8), and the product layer (no layer_3d) holds 0.7-1.8 % "
-                       "there in the layer map")
-        elif sides == "free" and nu >= 0.48 and wx < 2.0:
-            out.append(f"nearly incompressible layer (nu = {nu:g}) free at its sides in a channel W = {wx:.3g} x_c wide: "
-                       "the 3D layer misses the 3D reference by up to 5.6 % of the max gap there (layer map, fig3b "
-                       "Table II at W = 0.3 L)")
-        return out
-    if sides == "free" and nu >= 0.48:
-        if film == "averaged" and wx >= 2.0 and thick < 0.5:
-            out.append(f"nearly incompressible layer (nu = {nu:g}) free at its sides in a wide channel (W = {wx:.3g} "
-                       "x_c): the side strips bulge and carry most of the flux; film='span' is the accurate film here "
-                       "(fig3b Table II at W = L: 3.4 % of the max gap averaged, 0.24 % span)")
-        elif not (film == "span" and wx >= 2.0 and thick < 0.5):
-            out.append(f"nearly incompressible layer (nu = {nu:g}) free at its sides: the reduced model misses the 3D "
-                       "reference by 2-8 % of the max gap at Delta/W = 0.06-2 (layer map, Table II)")
-    if thick > 0.5 and (sides == "free" and dw < 1.5 or sides == "clamped" and dw > 1.5):
-        out.append(f"a layer thick against x_c (Delta_max / x_c = {thick:.3g}, Delta_max / W = {dw:.3g}, {sides} sides): "
-                   "its length-wise and span-wise responses couple beyond their product (9.5 % of its compliance on "
-                   "fig6a, up to 11 % of the max gap in the layer map); layer_3d=True (--layer-3d) solves it as one "
-                   "3D body (fig6a Table II at W = L: 0.63 %)")
-    return out
-
-
 _LAYERS_3D: dict = {}
+
+
+def clear_caches():
+    """Forget the discretised layers, 3D layers and cross-sections kept for reuse (a cold start)."""
+    _LAYERS.clear()
+    _LAYERS_3D.clear()
+    cross_section.cache_clear()
+    ly.clear_caches()
 
 
 def _check_degree(degree):
@@ -273,7 +246,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
                                 xi_min=float(np.min(xi_c(xg))), **mem)
 
     def run(q, hm, ef, m3=None):
-        lay = _layer(delta, kappa, nu, ends, q, hm, ef)
+        lay = discrete_layer(delta, kappa, nu, ends, q, hm, ef)
         nodes = lay.mesh.nodes
         from .forward import solve as winkler
         guess = winkler(xi_c, bb_c, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=nodes, rtol=1e-8,
@@ -281,7 +254,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
         kw = {}
         if finite and sides != "rollers":
             r = delta(nodes) / W
-            kw = dict(section=_section(float(r.min()), float(r.max()), nu, sides, max(8, q + 2)),
+            kw = dict(section=cross_section(float(r.min()), float(r.max()), nu, sides, max(8, q + 2)),
                       delta=lambda z: delta(z) / W, width_over_H=width / gamma)
         elif finite:  # rollers: plane strain across, s = 1; only the side walls' deficit remains
             kw = dict(section=_Flat(), delta=lambda z: 0 * np.asarray(z, float), width_over_H=width / gamma)
@@ -347,8 +320,7 @@ def solve_extended(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, beta, nu
                                                               factor_s=lay.factor_s),
                     section_ratios=None if sec is None or isinstance(sec, _Flat) else len(sec.r),
                     film=("span" if span else "averaged") if finite else None,
-                    span_steps=span_steps,
-                    cautions=cautions(beta, kappa, nu, width, sides, film, layer_3d=mesh3d is not None))
+                    span_steps=span_steps)
     return ExtendedResult(**arrays, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, method="extended-layer",
                           message=f"Newton converged in {sol.newton_iterations} iterations (residual {sol.residual:.2g})"
                           + (f"; the film across the span in {span_steps} fixed-point steps" if span else "")
@@ -452,7 +424,7 @@ def inverse_b_extended(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, nu, ends=
         W = width  # Delta / L over W / L
         for _ in range(3):
             r = thick / W
-            sec = _section(float(r.min()), float(r.max()), nu, sides, max(8, degree + 2))
+            sec = cross_section(float(r.min()), float(r.max()), nu, sides, max(8, degree + 2))
             thick = d0.beta * d0.xi_at(xg) / sec.shape(r)[:, sec.mid]
     try:
         b_k, xi_k, f = forward(thick)
@@ -583,7 +555,7 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
     beta = v.positive("beta", beta)
     b_cap = v.positive("b_cap", b_cap)
     tol = v.in_range("tol", tol, 0.0, 1.0, lo_open=True)
-    acc = inv._accept_arg(accept, "A", ("shift", "cap"))
+    acc = inv.accept_arg(accept, "A", ("shift", "cap"))
     dq, dh, de = default_mesh(ends)
     degree = dq if degree is None else _check_degree(degree)
     h_max = dh if h_max is None else v.in_range("h_max", h_max, 1e-4, 1.0)
@@ -594,7 +566,7 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
     mem = dict(problem="A", kappa=kappa, beta=beta, width=width, ends=ends, sides=sides, degree=degree, h_max=h_max,
                end_fraction=end_fraction, estimate=False, film="averaged", layer_3d=None)
     memory.check_extended(what, n, max_memory, sizes_only=True, **mem)
-    xg = inv._grid(x, kappa)
+    xg = inv.design_grid(x, kappa)
     g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
     xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
     a = phi0 / gamma
@@ -609,12 +581,12 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
     def delta(z):
         return (beta / kappa) * xi_c(z)
 
-    lay = _layer(delta, kappa, nu, ends, degree, h_max, end_fraction)
+    lay = discrete_layer(delta, kappa, nu, ends, degree, h_max, end_fraction)
     nodes = lay.mesh.nodes
     sec = None
     if finite and sides != "rollers":
         r = delta(nodes) / W
-        sec = _section(float(r.min()), float(r.max()), nu, sides, max(8, degree + 2))
+        sec = cross_section(float(r.min()), float(r.max()), nu, sides, max(8, degree + 2))
     elif finite:
         sec = _Flat()
 
@@ -684,11 +656,11 @@ def inverse_a_extended(gap, xi=1.0, *, gamma, kappa, phi0, beta, nu, ends="rolle
 
     raw_f = raw
     if sec is not None:  # the slip of the width-averaged film on a fine grid, once, as a quintic spline
-        xs = np.linspace(lo, hi, inv._SPLINE_POINTS)
+        xs = np.linspace(lo, hi, inv.SPLINE_POINTS)
         if np.all(np.isfinite(raw(xs))):
-            raw_f = inv._fast(raw, lo, hi)
-    bb_fn, steps, changing = inv._regularise_slip(raw_f, lo, hi, xg, b_cap, regularize, "A", why)
+            raw_f = inv.fast_spline(raw, lo, hi)
+    bb_fn, steps, changing = inv.regularise_slip(raw_f, lo, hi, xg, b_cap, regularize, "A", why)
     fwd = solve_extended(xi_c, bb_fn, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, beta=beta, nu=nu, ends=ends,
                          width=width, sides=sides, x=xg, interp=interp, degree=degree, h_max=h_max,
                          end_fraction=end_fraction, estimate=False, max_memory=max_memory)
-    return inv._design("A", xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, acc, tol, xi_c, bb_fn)
+    return inv.design_result("A", xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, acc, tol, xi_c, bb_fn)

@@ -31,7 +31,7 @@ from .forward import ForwardResult
 
 
 def _extended(res):
-    return getattr(res, "layer_model", None) is not None
+    return res.method == "extended-layer"
 
 
 def _gap_and_dp(res, x):

@@ -105,6 +105,8 @@ class ForwardResult:
     pressure_at: Callable = field(repr=False, compare=False)
     xi_at: Callable = field(repr=False, compare=False)
     b_over_H_at: Callable = field(repr=False, compare=False)
+    #: the layer model's record where the layer's physics was given (ehd_reduced.front), else None
+    layer_model: dict | None = field(default=None, compare=False)
 
     @property
     def pressure_drop(self) -> float:
@@ -122,17 +124,12 @@ class ForwardResult:
 
 
 def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="auto",
-          interp="pchip", rtol=1e-11, max_memory=None, layer="winkler", **options) -> ForwardResult:
+          interp="pchip", rtol=1e-11, max_memory=None, **options) -> ForwardResult:
     """Solve the forward problem for the pressure p(x).
 
-    ``layer="winkler"`` (the default) is the paper's layer, u = Delta p / (lambda + 2G), and
-    everything below. ``layer="extended"`` is the layer as plane-strain elasticity with its
-    end conditions and, at finite width, its cross-section (:mod:`ehd_reduced.extended`): it
-    takes ``nu`` (required), ``beta`` (required: the layer's thickness max Delta / L enters),
-    ``ends`` ("rollers", "free", "clamped"), ``width`` (W / L, inf = the slit), ``sides``
-    ("free", "clamped", "rollers") and ``film`` ("averaged" across the span, or "span": the
-    film's Reynolds equation over (x, z)) as keywords, and returns an ExtendedResult (a
-    ForwardResult); ``method``, ``rtol`` and the Winkler solvers' options do not apply to it.
+    The paper's Winkler layer, u = Delta p / (lambda + 2G): the method module of
+    :func:`ehd_reduced.solve` (:mod:`ehd_reduced.front`), which also takes the layer's physics
+    and the extended models.
 
     Parameters
     ----------
@@ -189,10 +186,6 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, x=None, method="a
     ConvergenceError
         No method converged (says which and why).
     """
-    if layer != "winkler":
-        return _solve_layer_model(layer, xi, b_over_H, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=x,
-                                  interp=interp, method=method, rtol=rtol, max_memory=max_memory,
-                                  options=options)
     t0 = time.perf_counter()
     gamma = v.positive("gamma", gamma)
     kappa = v.kappa(kappa)
@@ -253,24 +246,6 @@ def _default_grid(lo, hi):
     xg = np.linspace(lo, hi, 1001)
     xg.setflags(write=False)
     return xg
-
-
-_LAYER_KEYS = ("nu", "beta", "ends", "width", "sides", "degree", "h_max", "end_fraction", "estimate", "film", "layer_3d")
-
-
-def _solve_layer_model(layer, xi, b_over_H, *, method, rtol, options, **kw):
-    from . import extended
-    if layer not in extended.LAYER_MODELS:
-        raise ValueError(f"layer must be one of {', '.join(map(repr, extended.LAYER_MODELS))}; got {layer!r}")
-    bad = sorted(set(options) - set(_LAYER_KEYS))
-    if bad or method != "auto" or rtol != 1e-11:
-        what = ", ".join(bad + (["method"] if method != "auto" else []) + (["rtol"] if rtol != 1e-11 else []))
-        raise ValueError(f"{what}: not an option of layer='extended' (its options: {', '.join(_LAYER_KEYS)})")
-    meaning = {"nu": "the layer's Poisson ratio, in [0, 0.5)", "beta": "max Delta / L, the layer's thickness, > 0"}
-    for key, what in meaning.items():
-        if options.get(key) is None:
-            raise ValueError(f"{key} is required for layer='extended' ({what})")
-    return extended.solve_extended(xi, b_over_H, **kw, **options)
 
 
 def _check_gap_range(a, xi_grid, xi_out, g_out, kappa, phi0, gamma, p0_bar):

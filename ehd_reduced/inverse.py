@@ -91,6 +91,7 @@ class DesignResult:
     forward: ForwardResult = field(repr=False)
     xi_at: Callable = field(repr=False, compare=False)
     b_over_H_at: Callable = field(repr=False, compare=False)
+    layer_model: dict | None = field(default=None, compare=False)
 
     @property
     def regularised(self) -> bool:
@@ -117,21 +118,21 @@ class SlipDesign:
     b_over_H_at: Callable = field(repr=False, compare=False)
 
 
-def _grid(x, kappa):
+def design_grid(x, kappa):
     lo, hi = -1.0 / kappa, 1.0 / kappa
     if x is None:
         return np.linspace(lo, hi, 1001)
     return v.grid("x", x, lo=lo, hi=hi)
 
 
-_SPLINE_POINTS = 8001
+SPLINE_POINTS = 8001
 
 
-def _fast(fn, lo, hi, floor=None):
+def fast_spline(fn, lo, hi, floor=None):
     """A quintic spline through ``fn`` on a fine uniform grid: the designed function as a
     cheap callable (evaluation O(1) per point; error of order h^6, below 1e-10 for the
     paper's cases, checked by the round-trip tests)."""
-    xs = np.linspace(lo, hi, _SPLINE_POINTS)
+    xs = np.linspace(lo, hi, SPLINE_POINTS)
     spl = make_interp_spline(xs, fn(xs), k=5)
 
     def out(z):
@@ -157,7 +158,7 @@ def _extremum(fn, lo, hi, x):
     return tuple(out)
 
 
-def _regularise_slip(bb_fn, lo, hi, x, b_cap, regularize, problem, why):
+def regularise_slip(bb_fn, lo, hi, x, b_cap, regularize, problem, why):
     """Shift a negative slip up and cap a large one (the paper's regularisation).
 
     Returns (callable, steps, changing): ``steps`` describe every step that fired,
@@ -190,10 +191,10 @@ def _regularise_slip(bb_fn, lo, hi, x, b_cap, regularize, problem, why):
 
     def exact(z):
         return np.maximum((bb_fn(z) + shift) * scale, 0.0)
-    return _fast(exact, lo, hi, floor=0.0), steps, changing
+    return fast_spline(exact, lo, hi, floor=0.0), steps, changing
 
 
-def _accept_arg(accept, problem, allowed):
+def accept_arg(accept, problem, allowed):
     if isinstance(accept, str):
         accept = (accept,)
     try:
@@ -282,18 +283,18 @@ def inverse_c(shear, gap, *, kappa, x=None, b_cap=10.0, regularize=True, accept=
     kappa = v.kappa(kappa)
     b_cap = v.positive("b_cap", b_cap)
     tol = v.in_range("tol", tol, 0.0, 1.0, lo_open=True)
-    acc = _accept_arg(accept, "C", ("shift", "cap"))
+    acc = accept_arg(accept, "C", ("shift", "cap"))
     lo, hi = -1.0 / kappa, 1.0 / kappa
     memory.check(f"inverse_c on {1001 if x is None else np.size(x)} points",
                  memory.estimate_inverse("C", 1001 if x is None else int(np.size(x))), max_memory)
-    xg = _grid(x, kappa)
+    xg = design_grid(x, kappa)
     tau = coefficient("shear", shear, lo=lo, hi=hi, x=xg, interp=interp)
     g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
 
     def raw(z):
         gz = g(z)
         return 0.25 * gz * (6.0 / (gz**2 * tau(z)) - 1.0)
-    bb_fn, steps, changing = _regularise_slip(raw, lo, hi, xg, b_cap, regularize, "C", _slip_reason_c(g, tau, b_cap))
+    bb_fn, steps, changing = regularise_slip(raw, lo, hi, xg, b_cap, regularize, "C", _slip_reason_c(g, tau, b_cap))
     b = bb_fn(xg)
     target = tau(xg)
     got = model.bottom_shear(g(xg), b)
@@ -327,14 +328,11 @@ def _slip_reason_a(g, P, dP, b_cap):
 
 
 def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0, regularize=True, accept=(),
-              tol=None, interp="pchip", max_memory=None, layer="winkler", **layer_options) -> DesignResult:
+              tol=None, interp="pchip", max_memory=None) -> DesignResult:
     """Inverse problem A: slip b/H (and p0_bar) that give a target gap for a given layer xi.
 
-    ``layer="winkler"`` (the default) is the paper's layer and everything below.
-    ``layer="extended"``: the slip for the extended layer model's midplane gap, by
-    :func:`ehd_reduced.extended.inverse_a_extended`; it needs ``beta`` and takes ``nu``
-    (required), ``ends`` (rollers or free), ``width``, ``sides`` and the layer mesh as
-    keywords; ``tol`` defaults to 1e-3 there.
+    The paper's Winkler layer: the method module of the front (:mod:`ehd_reduced.front`),
+    which also takes the layer's physics and the extended models.
 
     Parameters
     ----------
@@ -357,32 +355,17 @@ def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0,
         Largest accepted max |gap - target| / max target (default 1e-6).
     max_memory : memory limit (see :mod:`ehd_reduced.memory`).
     """
-    if layer != "winkler":
-        from . import extended
-        if layer not in extended.LAYER_MODELS:
-            raise ValueError(f"layer must be one of {', '.join(map(repr, extended.LAYER_MODELS))}; got {layer!r}")
-        if beta is None:
-            raise ValueError("beta is required for layer='extended' (max Delta / L, the layer's thickness, > 0)")
-        if layer_options.get("nu") is None:
-            raise ValueError("nu is required for layer='extended' (the layer's Poisson ratio, in [0, 0.5))")
-        return extended.inverse_a_extended(gap, xi, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=x, b_cap=b_cap,
-                                           regularize=regularize, accept=accept, interp=interp,
-                                           max_memory=max_memory, **({} if tol is None else {"tol": tol}),
-                                           **layer_options)
-    if layer_options:
-        raise ValueError(f"{', '.join(sorted(layer_options))}: not an option of inverse_a with layer='winkler' "
-                         "(nu, ends, width, sides are the extended layer's: layer='extended')")
     tol = 1e-6 if tol is None else tol
     gamma = v.positive("gamma", gamma)
     kappa = v.kappa(kappa)
     phi0 = v.positive("phi0", phi0)
     b_cap = v.positive("b_cap", b_cap)
     tol = v.in_range("tol", tol, 0.0, 1.0, lo_open=True)
-    acc = _accept_arg(accept, "A", ("shift", "cap"))
+    acc = accept_arg(accept, "A", ("shift", "cap"))
     lo, hi = -1.0 / kappa, 1.0 / kappa
     n = 1001 if x is None else int(np.size(x))
     memory.check(f"inverse_a on {n} points", memory.estimate_inverse("A", n), max_memory)
-    xg = _grid(x, kappa)
+    xg = design_grid(x, kappa)
     g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
     xi_c = coefficient("xi", xi, lo=lo, hi=hi, x=xg, interp=interp)
     a = phi0 / gamma
@@ -396,10 +379,10 @@ def inverse_a(gap, xi=1.0, *, gamma, kappa, phi0, beta=None, x=None, b_cap=10.0,
         t = gz**3 * dP(z)
         with np.errstate(divide="ignore", invalid="ignore"):
             return -0.25 * gz * (12.0 + t) / (3.0 + t)
-    bb_fn, steps, changing = _regularise_slip(raw, lo, hi, xg, b_cap, regularize, "A", _slip_reason_a(g, P, dP, b_cap))
+    bb_fn, steps, changing = regularise_slip(raw, lo, hi, xg, b_cap, regularize, "A", _slip_reason_a(g, P, dP, b_cap))
     fwd = solve(xi_c, bb_fn, gamma=gamma, kappa=kappa, phi0=phi0, p0_bar=p0_bar, x=xg, interp=interp,
                 max_memory=max_memory)
-    return _design("A", xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, acc, tol, xi_c, bb_fn)
+    return design_result("A", xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, acc, tol, xi_c, bb_fn)
 
 
 def _adapt_target(fn, lo, hi, inputs, thickness):
@@ -448,15 +431,11 @@ def _layer_reason_b(g, p_of, a0, p0_raw, g_out):
 
 
 def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1e-3, regularize=True, accept=(),
-              tol=None, interp="pchip", max_memory=None, layer="winkler", **layer_options) -> DesignResult:
+              tol=None, interp="pchip", max_memory=None) -> DesignResult:
     """Inverse problem B: the layer profile xi (with beta, phi0, p0_bar) that gives a target gap.
 
-    ``layer="winkler"`` (the default) is the paper's layer and everything below.
-    ``layer="extended"``: the layer whose extended-model gap (:mod:`ehd_reduced.extended`:
-    plane-strain elasticity with end conditions, at finite width its cross-section) meets the
-    target, by :func:`ehd_reduced.extended.inverse_b_extended`; it takes ``nu`` (required),
-    ``ends``, ``width``, ``sides``, ``max_iter``, ``smooth`` and the layer mesh as keywords, and
-    ``tol`` defaults to 1e-2 there (the extended model's own accuracy).
+    The paper's Winkler layer: the method module of the front (:mod:`ehd_reduced.front`),
+    which also takes the layer's physics and the extended models.
 
     Parameters
     ----------
@@ -486,17 +465,6 @@ def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1
     -------
     DesignResult with ``beta`` and ``phi0`` rescaled so that max xi = 1.
     """
-    if layer != "winkler":
-        from . import extended
-        if layer not in extended.LAYER_MODELS:
-            raise ValueError(f"layer must be one of {', '.join(map(repr, extended.LAYER_MODELS))}; got {layer!r}")
-        return extended.inverse_b_extended(gap, b_over_H, gamma=gamma, kappa=kappa, phi0=phi0, beta=beta, x=x,
-                                           xi_floor=xi_floor, regularize=regularize, accept=accept, interp=interp,
-                                           max_memory=max_memory, **({} if tol is None else {"tol": tol}),
-                                           **layer_options)
-    if layer_options:
-        raise ValueError(f"{', '.join(sorted(layer_options))}: not an option of inverse_b with layer='winkler' "
-                         "(nu, ends, width, sides are the extended layer's: layer='extended')")
     tol = 1e-6 if tol is None else tol
     gamma = v.positive("gamma", gamma)
     kappa = v.kappa(kappa)
@@ -504,11 +472,11 @@ def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1
     beta = v.positive("beta", beta)
     xi_floor = v.in_range("xi_floor", xi_floor, 0.0, 1.0, lo_open=True, hi_open=True)
     tol = v.in_range("tol", tol, 0.0, 1.0, lo_open=True)
-    acc = _accept_arg(accept, "B", ("shift",))
+    acc = accept_arg(accept, "B", ("shift",))
     lo, hi = -1.0 / kappa, 1.0 / kappa
     n = 1001 if x is None else int(np.size(x))
     memory.check(f"inverse_b on {n} points", memory.estimate_inverse("B", n), max_memory)
-    xg = _grid(x, kappa)
+    xg = design_grid(x, kappa)
     g = coefficient("gap", gap, lo=lo, hi=hi, x=xg, interp=interp)
     bb = coefficient("b_over_H", b_over_H, lo=lo, hi=hi, x=xg, interp=interp, allow_zero=True, upper=v.SLIP_MAX)
     a0 = phi0 / gamma
@@ -552,17 +520,17 @@ def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, x=None, xi_floor=1
 
     def xi_exact(z):
         return (xi_raw(z) + shift) / scale
-    xi_fn = _fast(xi_exact, lo, hi)
+    xi_fn = fast_spline(xi_exact, lo, hi)
 
     beta_f, phi0_f = beta * scale, phi0 * scale
     a_f = phi0_f / gamma
     p0_bar = (g_out - 1.0) / (a_f * float(xi_fn(np.array([hi]))[0]))
     fwd = solve(xi_fn, bb, gamma=gamma, kappa=kappa, phi0=phi0_f, p0_bar=p0_bar, x=xg, interp=interp,
                 max_memory=max_memory)
-    return _design("B", xg, g, fwd, gamma, kappa, beta_f, phi0_f, p0_bar, steps, changing, acc, tol, xi_fn, bb)
+    return design_result("B", xg, g, fwd, gamma, kappa, beta_f, phi0_f, p0_bar, steps, changing, acc, tol, xi_fn, bb)
 
 
-def _design(problem, xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, accept, tol, xi_fn, bb_fn):
+def design_result(problem, xg, g, fwd, gamma, kappa, beta, phi0, p0_bar, steps, changing, accept, tol, xi_fn, bb_fn):
     target = g(xg)
     err = np.abs(fwd.gap - target)
     accepted = _verify(problem, "gap", xg, fwd.gap, target, np.abs(target).max(), tol, changing, accept,

@@ -122,7 +122,7 @@ class Model:
     median solve times, set from the shipped table at import; Winkler, not timed there, first),
     where it applies (the layer classes: "slit", and the side conditions "free", "clamped",
     "rollers" at finite width), the layer map's error column, and today's ``solve`` keywords it
-    stands for (``layer_3d`` with the default cells; :func:`solve_keywords` gives a choice's)."""
+    stands for (``layer_3d`` with the default cells; :mod:`ehd_reduced.front` solves a choice)."""
 
     name: str
     rank: int
@@ -131,6 +131,11 @@ class Model:
     solve: dict
     text: str
     has_ends: bool = True
+
+    @property
+    def film(self) -> str | None:
+        """The film at finite width ("averaged" or "span"), None for the Winkler layer."""
+        return self.solve.get("film")
 
 
 MODELS = {m.name: m for m in (
@@ -192,6 +197,8 @@ class Layer:
         "rollers"; not given in the slit (None).
     model : "auto" (default: :func:`choose` picks), or one of :data:`MODEL_NAMES`.
     cells : the 3D layer's (nx, ny, nz), model "layer-3d" only (default: :data:`DEFAULT_CELLS`).
+    beta : max Delta / L, the layer's largest thickness over L, > 0; optional here (the front's
+        calls take it as a keyword too, inverse B as the design's thickness).
 
     Every check is here (:meth:`__post_init__`); a ValueError names the option."""
 
@@ -201,6 +208,7 @@ class Layer:
     sides: str | None = None
     model: str = "auto"
     cells: tuple | None = None
+    beta: float | None = None
 
     def __post_init__(self):
         if self.nu is None:
@@ -245,6 +253,8 @@ class Layer:
         object.__setattr__(self, "width", width)
         object.__setattr__(self, "sides", sides)
         object.__setattr__(self, "cells", cells)
+        if self.beta is not None:
+            object.__setattr__(self, "beta", v.positive("beta", self.beta))
 
     @property
     def layer_class(self) -> str:
@@ -653,17 +663,33 @@ def _mesh_change(table, layer, dw):
     return p["change"].get("2"), p
 
 
-def choose(layer: Layer, beta_over_kappa, kappa=None, *, table=None) -> Choice:
+def choose(layer: Layer, beta_over_kappa, kappa=None, *, table=None, models=None, problem=None) -> Choice:
     """The model for ``layer`` (its ``model``: "auto" picks, a name is taken as given) on a layer
     Delta_max / x_c = ``beta_over_kappa`` thick (beta / kappa); ``kappa`` (x_c / L) is needed at
-    finite width for Delta_max / W. Returns a :class:`Choice` (module docstring: the rule)."""
+    finite width for Delta_max / W. ``models``: the models auto may pick (default all; a caller
+    whose problem has only some of them, as inverse A, names them and ``problem``, which the
+    reason then names). Returns a :class:`Choice` (module docstring: the rule)."""
     if not isinstance(layer, Layer):
         raise TypeError(f"layer must be a Layer; got {type(layer).__name__}")
+    if models is not None:
+        bad = [m for m in models if m not in MODELS]
+        if bad or not models:
+            raise ValueError(f"models must name models of {_choices(MODEL_NAMES)}; got {models!r}")
+        if layer.model != "auto" and layer.model not in models:
+            raise ValueError(f"model {layer.model!r} is not one of {problem or 'the problem'}'s models "
+                             f"({_choices(models)})")
     table = load_table() if table is None else table
     q, dw = _query(layer, beta_over_kappa, kappa)
     cls = layer.layer_class
     ends_known = layer.ends == "rollers"
     cands = [m for m in MODELS.values() if cls in m.applies and (ends_known or m.has_ends)]
+    left_out = []
+    if models is not None:
+        left_out = [m.name for m in cands if m.name not in models]
+        cands = [m for m in cands if m.name in models]
+        if not cands:
+            raise ValueError(f"no model of {_choices(models)} applies to this layer ({cls})"
+                             + (f" in {problem}" if problem else ""))
     est = {m.name: _estimate(table, layer, m.name, q) for m in cands}
     where = _where(layer, beta_over_kappa, dw)
     alternatives = {n: (e[0] if ends_known else None) for n, e in est.items()}
@@ -701,6 +727,9 @@ def choose(layer: Layer, beta_over_kappa, kappa=None, *, table=None) -> Choice:
                      + ("" if holds else f", above the {100 * THRESHOLD:g} % threshold"))
         if auto_model is not model:
             parts.append(f"auto would pick {auto_model.name} ({_pct(est[auto_model.name][0])})")
+    if left_out and layer.model == "auto":
+        parts.append(f"{', '.join(left_out)} left out: {problem or 'this problem'} does not have "
+                     f"{'it' if len(left_out) == 1 else 'them'}")
     parts.append(f"the max of the layer map's errors ({_reference(table, cls)}) at " + ", ".join(basis))
     extrapolated = bool(notes)
     if extrapolated:

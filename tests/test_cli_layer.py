@@ -32,7 +32,9 @@ def test_predict_json_is_the_extended_model_of_the_paper_design():
     d = json.loads(r.stdout)
     for key in ("x", "gap", "solve_time_s", "layer_model", "settings"):
         assert key in d
-    assert d["layer_model"] == "extended" and d["settings"] == dict(nu=0.49, ends="rollers", width=0.1, sides="clamped", film="averaged")
+    # --layer-model extended at finite width with clamped sides and no --film is the product layer
+    assert d["layer_model"]["model"] == "product" and d["layer_model"]["expected_error"] > 0
+    assert d["settings"] == dict(nu=0.49, ends="rollers", width=0.1, sides="clamped", film="averaged")
     c = cases.run("fig3b", "table2")
     lib = solve_extended(c.xi_at, c.b_over_H_at, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar,
                          beta=c.beta, nu=0.49, width=0.1, sides="clamped", x=c.x)
@@ -70,7 +72,8 @@ def test_predict_layer_3d_is_the_library_3d_layer():
     assert lines[0].startswith("predict: 3D layer 40 x 2 x 14 cells: case fig6a"), r.stderr
     assert lines[-1].startswith("predict: 3D layer 40 x 2 x 14 cells: 27632 dofs, built in "), r.stderr
     assert "factorising" in lines[-1] and "fixed-point steps" in lines[-1]
-    assert d["settings"]["layer_3d"] is True and d["settings"]["film"] == "span" and "3D layer" in d["message"]
+    assert d["settings"]["layer_3d"] == [40, 2, 14] and d["settings"]["film"] == "span" and "3D layer" in d["message"]
+    assert d["layer_model"]["model"] == "layer-3d"
     c = cases.run("fig6a", "table2")
     lib = solve_extended(c.xi_at, c.b_over_H_at, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar,
                          beta=c.beta, nu=0.49, width=1.0, sides="free", x=c.x, layer_3d=True)

@@ -132,37 +132,26 @@ def test_ends_the_map_does_not_have_are_not_estimated(ends):
     assert c.expected_error is None and c.model == "layer-3d"
 
 
-def test_solve_keywords_stand_for_todays_solve():
-    from ehd_reduced import forward
-    assert lm.solve_keywords(lm.choose(lm.Layer(nu=0.3), THIN), lm.Layer(nu=0.3)) == dict(layer="winkler")
-    layer = lm.Layer(nu=0.499)
-    kw = lm.solve_keywords(lm.choose(layer, THIN), layer)
-    assert kw == dict(layer="extended", nu=0.499, ends="rollers", width=math.inf)
-    for point, model, film, l3 in (("fig3b-table1-wL-w1.0-free", "product", "averaged", None),
-                                   ("fig3b-table2-wL-w1.0-free", "product-span", "span", None),
-                                   ("fig6a-table2-wL-w1.0-free", "layer-3d", "span", (40, 2, 14))):
+def test_the_picks_at_three_map_points():
+    for point, model in (("fig3b-table1-wL-w1.0-free", "product"), ("fig3b-table2-wL-w1.0-free", "product-span"),
+                         ("fig6a-table2-wL-w1.0-free", "layer-3d")):
         layer, t, kappa = _at(point)
         c = lm.choose(layer, t, kappa)
-        assert c.model == model
-        kw = lm.solve_keywords(c, layer)
-        assert kw == dict(layer="extended", nu=layer.nu, ends="rollers", width=layer.width, sides="free", film=film,
-                          layer_3d=l3)
-        assert set(kw) - {"layer"} <= set(forward._LAYER_KEYS)
+        assert c.model == model and (c.cells == lm.DEFAULT_CELLS) is (model == "layer-3d")
+        assert lm.MODELS[model].film == ("averaged" if model == "product" else "span")
 
 
-def test_solve_keywords_run_todays_solve_in_the_slit():
-    """The slit's two models through today's solve (cheap): the keywords are accepted as they are."""
+def test_the_slits_two_models_through_the_front():
+    """The front solves with the model the rule picks (cheap in the slit)."""
     import ehd_reduced as er
     from ehd_reduced import cases
     for case, model in (("fig3b", "winkler"), ("fig6a", "plane-strain")):
         d = cases.run(case, "table1")
-        layer = lm.Layer(nu=0.46)
-        c = lm.choose(layer, d.beta / d.kappa)
+        c = lm.choose(lm.Layer(nu=0.46), d.beta / d.kappa)
         assert c.model == model
-        kw = lm.solve_keywords(c, layer)
-        if model != "winkler":
-            kw.update(beta=d.beta, estimate=False)
-        res = er.solve(d.xi_at, d.b_over_H_at, gamma=d.gamma, kappa=d.kappa, phi0=d.phi0, p0_bar=d.p0_bar, **kw)
+        res = er.solve(d.xi_at, d.b_over_H_at, gamma=d.gamma, kappa=d.kappa, phi0=d.phi0, p0_bar=d.p0_bar, nu=0.46,
+                       beta=d.beta, **({} if model == "winkler" else dict(estimate=False)))
+        assert res.layer_model["model"] == model and res.layer_model["expected_error"] == c.expected_error
         assert res.gap.max() > 1.0 and (model == "winkler") is (type(res).__name__ == "ForwardResult")
 
 

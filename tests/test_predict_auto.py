@@ -1,8 +1,10 @@
-"""``predict --layer-model auto`` against the committed 3D references: the model the layer map's rule
-picks for each appendix scene's layer (ehd_reduced.layer_models) gives a midplane gap within
-max(1 %, a third of Winkler's error) of the fine-level 2D/3D reference (issue 19's goal), and
-within the stated expected error plus the references' own discretisation error (0.88 %, the
-largest medium-level one of the validation: the map's references are medium-level runs)."""
+"""``predict`` with its default layer model (auto) against the committed 3D references: the model
+the layer map's rule picks for each appendix scene's layer (ehd_reduced.layer_models) gives a
+midplane gap within max(1 %, a third of Winkler's error) of the fine-level 2D/3D reference
+(issue 19's goal), and within the stated expected error plus the references' own discretisation
+error (0.88 %, the largest medium-level one of the validation: the map's references are
+medium-level runs); likewise against the validation's medium-level runs with the layer's sides
+clamped and on rollers (its sensitivity runs)."""
 import csv
 import json
 from pathlib import Path
@@ -31,13 +33,39 @@ def _reference(case, system, width):
 @pytest.mark.parametrize("case, system, width", SCENES, ids=[f"{c}-{s}-w{w}" for c, s, w in SCENES])
 def test_auto_holds_the_reference_within_its_goal_and_its_stated_error(tmp_path, case, system, width, capsys):
     out = tmp_path / "p.json"
-    assert cli.main(["predict", "--case", case, "--system", system, "--layer-model", "auto", "--width", width,
+    assert cli.main(["predict", "--case", case, "--system", system, "--width", width,
                      "--json", "-o", str(out)]) == 0
     capsys.readouterr()
     d = json.loads(out.read_text())
     lm = d["layer_model"]
     assert lm["model"] in ("winkler", "plane-strain", "product", "product-span", "layer-3d") and lm["reason"]
     x3, g3, gw = _reference(case, system, width)
+    scale = np.abs(g3).max()
+    err = np.abs(np.interp(x3, d["x"], d["gap"]) - g3).max() / scale
+    winkler = np.abs(gw - g3).max() / scale
+    assert err <= max(0.01, winkler / 3), (lm["model"], err, winkler)
+    assert err <= lm["expected_error"] + REFERENCE_ERROR, (lm["model"], err, lm["expected_error"])
+
+
+SIDES = [("fig3b", "table1", "1", "clamped"), ("fig3b", "table1", "1", "rollers"),
+         ("fig3b", "table1", "0.1", "clamped"), ("fig3b", "table2", "0.1", "clamped"),
+         ("fig6a", "table1", "0.1", "clamped"), ("fig6a", "table2", "0.1", "clamped")]
+
+
+@pytest.mark.parametrize("case, system, width, sides", SIDES, ids=[f"{c}-{s}-w{w}-{d}" for c, s, w, d in SIDES])
+def test_auto_holds_the_references_with_other_sides(tmp_path, case, system, width, sides, capsys):
+    out = tmp_path / "p.json"
+    assert cli.main(["predict", "--case", case, "--system", system, "--width", width, "--sides", sides,
+                     "--json", "-o", str(out)]) == 0
+    capsys.readouterr()
+    d = json.loads(out.read_text())
+    lm = d["layer_model"]
+    name = {"1": "wL", "0.1": "wL10"}[width]
+    with open(ROOT / "validation" / "runs" / f"sensitivity-{case}-{system}-{name}-layer-sides-{sides}" /
+              "gap_midplane.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    x3 = np.array([float(r["x"]) for r in rows])
+    g3, gw = (np.array([float(r[k]) for r in rows]) for k in ("gap_3d", "gap_reduced"))
     scale = np.abs(g3).max()
     err = np.abs(np.interp(x3, d["x"], d["gap"]) - g3).max() / scale
     winkler = np.abs(gw - g3).max() / scale

@@ -84,7 +84,7 @@ def test_inverse_b_infeasible_constant_gap_is_refused():
 def test_inverse_b_unresolved_design_is_a_convergence_error_not_a_result(monkeypatch):
     # no regularisation fired, yet the design misses: the design's representation is too coarse
     from ehd_reduced import inverse as inv
-    monkeypatch.setattr(inv, "_SPLINE_POINTS", 9)
+    monkeypatch.setattr(inv, "SPLINE_POINTS", 9)
     with pytest.raises(ConvergenceError, match="although no regularisation changed the design"):
         inverse_b(_tanh_gap, 0.0, phi0=PHI0, beta=BETA, **COMMON)
 

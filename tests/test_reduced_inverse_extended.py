@@ -21,14 +21,14 @@ def base():
     return cases.run("fig3b", "table2")
 
 
-@pytest.mark.parametrize("width, sides, slip_tol", [(math.inf, "free", 2e-4), (0.1, "free", 5e-3),
+@pytest.mark.parametrize("width, sides, slip_tol", [(math.inf, None, 2e-4), (0.1, "free", 5e-3),
                                                     (1.0, "clamped", 2e-4)])
 def test_round_trip_recovers_the_slip(base, width, sides, slip_tol):
     """Forward-solve the extended model with a known slip, give its gap (the solution's own
     callable) as the target: the designed slip is the known one (away from the outlet end,
     where the gap barely depends on it) and its forward solve meets the target."""
     kw = dict(gamma=base.gamma, kappa=base.kappa, phi0=base.phi0, beta=base.beta, nu=0.49, width=width, sides=sides)
-    fw = ex.solve_extended(base.xi_at, _slip, p0_bar=base.p0_bar, estimate=False, **kw)
+    fw = ex.solve_extended(base.xi_at, _slip, p0_bar=base.p0_bar, estimate=False, **dict(kw, sides=sides or "free"))
     d = er.inverse_a(fw.gap_at, base.xi_at, x=fw.x, layer="extended", **kw)
     assert d.problem == "A" and not d.regularisation
     assert d.target_error < 1e-6 * fw.gap.max()
@@ -65,9 +65,9 @@ def test_refusals(base):
         er.inverse_a(steep, base.xi_at, layer="extended", beta=base.beta, nu=0.49, regularize=False, **kw)
     with pytest.raises(ValueError, match="ends='clamped' has no inverse A"):
         er.inverse_a(target, base.xi_at, layer="extended", beta=base.beta, nu=0.49, ends="clamped", x=base.x, **kw)
-    with pytest.raises(ValueError, match="beta is required"):
+    with pytest.raises(ValueError, match=r"beta \(max Delta / L, the layer's thickness, > 0\) is required"):
         er.inverse_a(target, base.xi_at, layer="extended", nu=0.49, x=base.x, **kw)
-    with pytest.raises(ValueError, match="nu is required"):
+    with pytest.raises(ValueError, match=r"nu \(the layer's Poisson ratio, in \[0, 0.5\)\) is required"):
         er.inverse_a(target, base.xi_at, layer="extended", beta=base.beta, x=base.x, **kw)
-    with pytest.raises(ValueError, match="not an option of inverse_a with layer='winkler'"):
-        er.inverse_a(target, base.xi_at, nu=0.49, x=base.x, **kw)
+    with pytest.raises(ValueError, match="width: describe the layer for its extended models and need nu"):
+        er.inverse_a(target, base.xi_at, width=1.0, x=base.x, **kw)

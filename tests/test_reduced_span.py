@@ -84,10 +84,10 @@ def test_narrow_channel_limit_is_the_width_averaged_film():
     res = cases.run("fig3b", "table2")
     kappa, beta, W = res.kappa, res.beta, 1.0 / res.kappa
     delta = lambda z: (beta / kappa) * res.xi_at(z)  # noqa: E731
-    lay = ex._layer(delta, kappa, 0.49, "rollers", 4, 0.1, 0.25)
+    lay = ex.discrete_layer(delta, kappa, 0.49, "rollers", 4, 0.1, 0.25)
     nodes = lay.mesh.nodes
     r = delta(nodes) / W
-    sec = ex._section(float(r.min()), float(r.max()), 0.49, "free", 8)
+    sec = ex.cross_section(float(r.min()), float(r.max()), 0.49, "free", 8)
     kw = dict(section=sec, delta=lambda z: delta(z) / W, width_over_H=1.0 / res.gamma)
     aw = res.phi0 / res.gamma * kappa / beta
     avg = ly.coupled(lay, res.b_over_H_at, a_w=aw, p0_bar=res.p0_bar, p_guess=np.full(len(nodes), res.p0_bar), **kw)
@@ -122,9 +122,9 @@ def test_span_film_settings_and_refusals():
     assert r.layer_model["film"] == "span" and r.layer_model["span_steps"] >= 1
     assert "across the span" in r.message
     assert np.all(np.isfinite(r.dpdx)) and np.all(r.dpdx < 0)
-    slit = er.solve(1.0, 0.0, gamma=2e-4, kappa=0.2, phi0=0.3, p0_bar=1.0, layer="extended", beta=0.02, nu=0.45,
-                    film="span")
-    assert slit.layer_model["film"] is None  # the 2D slit has no span
+    with pytest.raises(ValueError, match="model='product-span' does not apply to the 2D slit"):  # it has no span
+        er.solve(1.0, 0.0, gamma=2e-4, kappa=0.2, phi0=0.3, p0_bar=1.0, layer="extended", beta=0.02, nu=0.45,
+                 film="span")
     with pytest.raises(ValueError, match="film must be one of 'averaged', 'span'"):
         _fig3b_table2(0.1, "reynolds")
 
@@ -139,25 +139,3 @@ def test_newton_stops_when_the_guess_already_solves_the_film():
     wink = er.solve(1.0, 0.0, **kw)
     assert ext.newton_iterations <= 1
     assert np.abs(ext.gap - wink.gap).max() < 1e-9 * wink.gap.max()
-
-
-def test_cautions_name_where_the_references_found_the_model_off():
-    """The result says where the layer map and layer-check found the extended model off (and
-    nothing where they hold it): the averaged film in a wide channel with bulging sides, free
-    sides at nu = 0.49, a thick layer; none for fig3b Table I, or Table II with the span film."""
-    c = ex.cautions
-    assert c(0.058, 0.2, 0.46, 1.0, "free", "averaged") == []
-    assert c(0.059, 0.2, 0.49, 1.0, "free", "span") == []
-    assert c(0.059, 0.2, 0.49, 1.0, "clamped", "averaged") == []
-    assert c(0.059, 0.2, 0.49, math.inf, None, "averaged") == []
-    assert "film='span' is the accurate film" in c(0.059, 0.2, 0.49, 1.0, "free", "averaged")[0]
-    assert "2-8 %" in c(0.059, 0.2, 0.49, 0.1, "free", "averaged")[0]
-    thick = c(0.184, 0.2, 0.46, 1.0, "free", "averaged")
-    assert len(thick) == 1 and "layer_3d=True" in thick[0]
-    assert "layer_3d=True" in c(0.184, 0.2, 0.49, 0.03, "clamped", "averaged")[0]
-    assert c(0.184, 0.2, 0.49, 1.0, "free", "span", layer_3d=True) == []  # fig6a Table II at W = L: 0.63 %
-    assert "cells through the thickness" in c(0.184, 0.2, 0.49, 0.1, "free", "span", layer_3d=True)[0]
-    assert "5.6 %" in c(0.059, 0.2, 0.49, 0.3, "free", "span", layer_3d=True)[0]
-    assert c(0.184, 0.2, 0.49, 0.03, "clamped", "span", layer_3d=True) == []
-    r = _fig3b_table2(1.0, "averaged")
-    assert r.layer_model["cautions"] == c(r.layer_model["beta"], r.kappa, 0.49, 1.0, "free", "averaged")

@@ -76,13 +76,8 @@ def test_the_checker_finds_a_cycle():
     assert cycles({"a": {"b"}, "b": set()}) == []
 
 
-#: the one cycle left (issue 19): forward.solve and inverse.inverse_a/b dispatch to extended, which
-#: imports forward's ForwardResult and Winkler solve and inverse's helpers; a front that the method
-#: modules never import removes it. Any other cycle fails here, and so does this one's removal
-#: (then empty this list).
-KNOWN = [["ehd_reduced.extended", "ehd_reduced.forward", "ehd_reduced.inverse"]]
-
-
-def test_no_import_cycle_in_the_packages_but_the_known_one():
+def test_no_import_cycle_in_the_packages():
+    # the last one, forward <-> extended <-> inverse, went with the front (ehd_reduced.front, issue 19):
+    # the method modules never import it
     found = cycles(import_graph())
-    assert found == KNOWN, f"import cycles: {found}"
+    assert found == [], f"import cycles: {found}"
