@@ -529,11 +529,6 @@ def _extended(config, info):
     return tuple(out)
 
 
-#: the CSV column of each ehd_reduced.layer_models model's gap in gap_midplane.csv
-AUTO_COLUMNS = {"winkler": "gap_reduced", "plane-strain": "gap_extended", "product": "gap_extended",
-                "product-span": "gap_extended_span", "layer-3d": "gap_extended_3d"}
-
-
 def _auto(config, info):
     """Record in info["reduced_auto"] the model ehd_reduced.layer_models picks for the run's layer
     (and its CSV column); return its solution if no other column holds it (the 3D layer), else
@@ -547,7 +542,7 @@ def _auto(config, info):
     except ValueError as exc:
         info["reduced_auto"] = dict(error=str(exc))
         return None
-    info["reduced_auto"] = dict(choice.record(), column=AUTO_COLUMNS[choice.model])
+    info["reduced_auto"] = dict(choice.record(), column=lm.MODELS[choice.model].gap_column)
     if choice.model != "layer-3d":
         return None
     try:

@@ -414,13 +414,24 @@ def layer_models_table(results, sensitivity):
     return lines
 
 
-#: the reduced models as validate records them: (name in ehd_reduced.layer_models, summary key of the
-#: max |gap - gap_ext|, summary key of its solve time, marker, label); "extended" in 2D is the
-#: plane-strain layer, at finite width the product layer with the averaged film
-REDUCED = (("winkler", "diff_max", "reduced_time_s", "*", "Winkler (the paper's)"),
-           ("extended", "diff_max_extended", "extended_time_s", "s", "extended: plane-strain (2D) / product, averaged film"),
-           ("product-span", "diff_max_span", "span_time_s", "^", "extended: product, span film"),
-           ("layer-3d", "diff_max_3d", "layer_3d_time_s", "D", "extended: 3D layer, span film"))
+#: how the report draws each series of ehd_reduced.layer_models (Model.series): marker, label
+SERIES_STYLE = {"reduced": ("*", "Winkler (the paper's)"),
+                "extended": ("s", "extended: plane-strain (2D) / product, averaged film"),
+                "span": ("^", "extended: product, span film"),
+                "layer_3d": ("D", "extended: 3D layer, span film")}
+
+
+def _reduced_series():
+    """(series, error key, time key, marker, label) of each series of the registry, cheapest first."""
+    from ehd_reduced import layer_models as lm
+    out = []
+    for m in sorted(lm.MODELS.values(), key=lambda m: m.rank):
+        if m.series not in [o[0] for o in out]:
+            out.append((m.series, *lm.SERIES_KEYS[m.series], *SERIES_STYLE[m.series]))
+    return tuple(out)
+
+
+REDUCED = _reduced_series()
 
 
 def auto_pick(scene_name: str):
@@ -441,10 +452,9 @@ def auto_pick(scene_name: str):
 
 
 def _key_of(model: str) -> str:
-    """The REDUCED entry that holds a layer_models model's numbers in a validation result."""
-    if model in ("plane-strain", "product"):
-        return "extended"
-    return model
+    """The series that holds a layer_models model's numbers in a validation result."""
+    from ehd_reduced import layer_models as lm
+    return lm.MODELS[model].series
 
 
 def work_precision_rows(results):

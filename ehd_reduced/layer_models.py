@@ -94,7 +94,7 @@ from . import _validate as v
 from . import cmdline
 
 __all__ = ["THRESHOLD", "DEFAULT_CELLS", "MODELS", "MODEL_NAMES", "CHOICES", "ENDS", "SIDES", "Model", "Layer",
-           "Choice", "check_width", "choose", "expected_error", "solve_keywords", "build_table", "load_table",
+           "Choice", "SERIES_KEYS", "check_width", "choose", "expected_error", "solve_keywords", "build_table", "load_table",
            "check_table", "markdown_table", "map_choices", "without", "DATA_PATH", "LEVEL_TOL"]
 
 #: a model "holds" where its expected error is at most this fraction of the max gap
@@ -121,8 +121,12 @@ class Model:
     """One reduced layer model: its name, cost rank (0 = cheapest: the order of the layer map's
     median solve times, set from the shipped table at import; Winkler, not timed there, first),
     where it applies (the layer classes: "slit", and the side conditions "free", "clamped",
-    "rollers" at finite width), the layer map's error column, and today's ``solve`` keywords it
-    stands for (``layer_3d`` with the default cells; :mod:`ehd_reduced.front` solves a choice)."""
+    "rollers" at finite width), the layer map's error column, and the method keywords it stands
+    for (``layer_3d`` with the default cells). Where the tools keep its results: ``gap_column``,
+    the column of its midplane gap in ``ehd3d run``'s gap_midplane.csv, and ``series``, the key
+    its numbers have in ``ehd3d validate``'s summary.json (``diff_max<suffix>``,
+    ``<series>_time_s``); the plane-strain and product layers share the extended model's
+    (``ehd3d run`` solves the one that applies)."""
 
     name: str
     rank: int
@@ -130,6 +134,8 @@ class Model:
     column: str
     solve: dict
     text: str
+    gap_column: str
+    series: str
     has_ends: bool = True
 
     @property
@@ -138,18 +144,25 @@ class Model:
         return self.solve.get("film")
 
 
+#: the summary keys of each series in ehd3d validate's summary.json: (error, solve time)
+SERIES_KEYS = {"reduced": ("diff_max", "reduced_time_s"), "extended": ("diff_max_extended", "extended_time_s"),
+               "span": ("diff_max_span", "span_time_s"), "layer_3d": ("diff_max_3d", "layer_3d_time_s")}
+
+
 MODELS = {m.name: m for m in (
     Model("winkler", 0, ("slit", "free", "clamped", "rollers"), "error_winkler", dict(layer="winkler"),
-          "the paper's layer, u = Delta p / (lambda + 2 G)", has_ends=False),
+          "the paper's layer, u = Delta p / (lambda + 2 G)", "gap_reduced", "reduced", has_ends=False),
     Model("plane-strain", 1, ("slit", "rollers"), "error_extended", dict(layer="extended", film="averaged"),
-          "plane-strain elasticity of the layer with its ends (the slit, or side rollers)"),
+          "plane-strain elasticity of the layer with its ends (the slit, or side rollers)", "gap_extended",
+          "extended"),
     Model("product", 2, ("free", "clamped"), "error_extended", dict(layer="extended", film="averaged"),
-          "the plane-strain layer times the cross-section's shape, the film averaged across the width"),
+          "the plane-strain layer times the cross-section's shape, the film averaged across the width",
+          "gap_extended", "extended"),
     Model("product-span", 3, ("free", "clamped"), "error_extended_span", dict(layer="extended", film="span"),
-          "the product layer with the film's Reynolds equation across the span"),
+          "the product layer with the film's Reynolds equation across the span", "gap_extended_span", "span"),
     Model("layer-3d", 4, ("free", "clamped", "rollers"), "error_extended_3d",
           dict(layer="extended", film="span", layer_3d=DEFAULT_CELLS),
-          "the layer as one 3D elastic body with the span film"),
+          "the layer as one 3D elastic body with the span film", "gap_extended_3d", "layer_3d"),
 )}
 MODEL_NAMES = tuple(MODELS)
 CHOICES = ("auto",) + MODEL_NAMES
