@@ -222,7 +222,89 @@ def _extremes(label, x, y, fmt="{:.4g}"):
 
 
 # ------------------------------------------------------------ commands
+#: the case options a device file replaces (its own channel, layer and flow)
+_CASE_ONLY = (("case", "--case"), ("n", "--n"), ("width", "--width"), ("sides", "--sides"), ("ends", "--ends"),
+              ("film", "--film"), ("layer_3d", "--layer-3d"), ("nu", "--nu"), ("output", "-o"))
+
+
+def _device_args(args, command):
+    """A device-file command's checks: the case options do not apply, --out is given and checked."""
+    for dest, flag in _CASE_ONLY:
+        if getattr(args, dest, None) is not None:
+            raise Refused(f"{flag} does not apply with a device file ({args.device}): its [channel], [layer], "
+                          f"[fluid] and [target] say it ({flag} is an option of --case NAME, the paper's cases)")
+    if args.system != "table1" and args.system is not None:
+        raise Refused(f"--system does not apply with a device file ({args.device})")
+    if args.layer_model not in ("auto", "winkler", "plane-strain", "product", "product-span", "layer-3d"):
+        raise Refused(f"--layer-model {args.layer_model} does not apply with a device file: name a model or leave "
+                      "the default auto")
+    if args.out is None:
+        raise Refused(f"{command} {args.device}: --out DIR is required (design.json, layer.csv, design.png)")
+    check_output_path(args.out, "--out", kind="dir")
+
+
+def _load_device(args):
+    if importlib.util.find_spec("matplotlib") is None:  # design.png: found out before anything runs
+        raise Failed("a device file's design.png needs matplotlib; install it with: pip install matplotlib")
+    from . import device
+    overrides = None
+    if getattr(args, "outlet_pressure", None) is not None:
+        # a given layer at a given outlet pressure: the design's outlet thickness no longer applies
+        overrides = {"outlet.pressure": args.outlet_pressure, "layer.outlet_thickness": None}
+    try:
+        return device.load(args.device, accept=tuple(a for a in args.accept if a in device.CHECKS),
+                           overrides=overrides)
+    except OSError as exc:
+        raise Refused(f"{args.device}: cannot read the device file ({os_reason(exc, args.device)})") from None
+
+
+def _device_summary(res, out):
+    m = res.layer_model
+    exp = m.get("expected_error")
+    exp = "not estimated" if exp is None else f"{100 * exp:.2g} % of the max height"
+    lines = [f"{res.device.source}: {res.kind} with the {m['model']} layer model (expected error {exp})",
+             f"    why: {m['reason']}",
+             f"  layer {1e3 * res.thickness_m.min():.4g}-{1e3 * res.thickness_m.max():.4g} mm thick; height "
+             f"{1e6 * res.height_m.min():.4g}-{1e6 * res.height_m.max():.4g} um",
+             f"  outlet pressure {res.outlet_pressure_Pa:.5g} Pa, inlet {res.inlet_pressure_Pa:.5g} Pa, pressure drop "
+             f"{res.pressure_drop_Pa:.5g} Pa; reduced Reynolds number {res.device.reduced_reynolds:.3g}"]
+    if res.target_error is not None:
+        lines.append(f"  max |height - target| = {100 * res.target_error:.2g} % of the max target")
+    lines += [f"  miss: {t}" for t in res.misses]
+    lines += [f"  note: {t}" for t in res.notes]
+    lines += [f"  warning: {c.message}" for c in tuple(res.device.checks) + tuple(res.checks)
+              if c.severity == "warning"]
+    lines.append(f"wrote {out}: design.json, layer.csv, design.png")
+    return "\n".join(lines)
+
+
+def _cmd_design_device(args) -> int:
+    _device_args(args, "design")
+    from . import device_design as dd
+    dev = _load_device(args)
+    with Progress(f"design: {args.device}", after=_PROGRESS_AFTER, every=_PROGRESS_EVERY):
+        res = dd.design(dev, accept=tuple(args.accept), layer_model=args.layer_model)
+    out = dd.write(res, args.out, tool="ehd_reduced design")
+    print(_device_summary(res, out))
+    return 0
+
+
+def _cmd_predict_device(args) -> int:
+    _device_args(args, "predict")
+    from . import device_design as dd
+    dev = _load_device(args)
+    with Progress(f"predict: {args.device}", after=_PROGRESS_AFTER, every=_PROGRESS_EVERY):
+        res = dd.predict(dev, args.layer, accept=tuple(args.accept), layer_model=args.layer_model)
+    out = dd.write(res, args.out, tool="ehd_reduced predict")
+    print(_device_summary(res, out))
+    return 0
+
+
 def _cmd_design(args) -> int:
+    if args.device is not None:
+        return _cmd_design_device(args)
+    if args.case is None:
+        raise Refused("design: give a device file (design DEVICE.toml --out DIR) or --case NAME (a paper case)")
     _check_layer_options(args)
     if args.output is not None:
         check_output_path(args.output, "-o")
@@ -390,11 +472,11 @@ def _design_choice(args):
                           f"--layer-model {args.layer_model} designs {', '.join(_LAYER_DESIGNS)}")
         return None
     sysm = params.system(args.system)
-    start = sysm.dimensionless()
+    res = cases.run(args.case, args.system)  # the paper's (Winkler) design: the layer the model is chosen for
     model, physics = _front_layer(args, sysm)
     spec = front.layer_of(model, **physics)
-    lm.check_width(spec.width, start.gamma)
-    return lm.choose(spec, start.beta / start.kappa, start.kappa)
+    lm.check_width(spec.width, res.gamma)
+    return lm.choose(spec, res.beta / res.kappa, res.kappa)
 
 
 #: the paper's cases whose design is a layer for a target gap (inverse B)
@@ -415,6 +497,13 @@ def _model_lines(choice, d, winkler_text):
 
 
 def _cmd_predict(args) -> int:
+    if args.device is not None:
+        return _cmd_predict_device(args)
+    if args.case is None:
+        raise Refused("predict: give a device file (predict DEVICE.toml [--layer layer.csv] --out DIR) or --case "
+                      "NAME (a paper case)")
+    if args.layer is not None:
+        raise Refused("--layer (a layer CSV) applies to a device file: predict DEVICE.toml --layer layer.csv")
     from . import front, params
     _check_layer_options(args)
     if args.output is not None:
@@ -473,7 +562,7 @@ def _design_extended(args) -> int:
     start = sysm.dimensionless()
     phi0 = start.phi0 if spec.nu == sysm.nu else _phi0_for_nu(start.phi0, sysm, spec.nu)
     from . import layer_models as lm
-    settings = _settings_of(lm.choose(spec, start.beta / start.kappa, start.kappa), spec)
+    settings = _settings_of(lm.choose(spec, res.beta / res.kappa, res.kappa), spec)
     t0 = time.perf_counter()
     with _progress("design", args, settings):
         des = front.inverse_b(res.gap_target, res.b_over_H_at, gamma=start.gamma, kappa=start.kappa, phi0=phi0,
@@ -567,9 +656,16 @@ LAYER_MODEL_CHOICES = ("auto", "winkler", "plane-strain", "product", "product-sp
 
 
 def _case_options(p, models=LAYER_MODEL_CHOICES):
-    """--case, --system, --json, -o and the layer options: what design and predict share."""
-    p.add_argument("--case", required=True, choices=cases.NAMES, metavar="NAME",
-                   help=f"case name, one of: {', '.join(cases.NAMES)}")
+    """DEVICE or --case, --system, --json, -o and the layer options: what design and predict share."""
+    p.add_argument("device", nargs="?", default=None, metavar="DEVICE.toml",
+                   help="a device file in physical units (examples/*.toml; ehd_reduced.device): the command for your "
+                        "own channel; writes design.json, layer.csv and design.png into --out")
+    p.add_argument("--out", type=_path_arg, default=None, help="with a device file: the output directory")
+    p.add_argument("--accept", nargs="+", default=[], metavar="CHECK",
+                   help="with a device file: checks whose errors are accepted (recorded in design.json): "
+                        "reynolds, slenderness, width, target_slope, layer_bounds, strain, aspect, ...")
+    p.add_argument("--case", default=None, choices=cases.NAMES, metavar="NAME",
+                   help=f"a paper case instead of a device file, one of: {', '.join(cases.NAMES)}")
     p.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     p.add_argument("-o", "--output", type=_path_arg, default=None, help="also write the JSON object to this file")
@@ -631,6 +727,12 @@ def build_parser() -> argparse.ArgumentParser:
                         description="The midplane gap of a paper case's design (the Winkler inverse-B layer) "
                                     "under the chosen layer model.")
     _case_options(pr)
+    pr.add_argument("--layer", type=_path_arg, default=None, metavar="layer.csv",
+                    help="with a device file: the layer (x_mm,thickness_mm from the inlet: a design's layer.csv, or "
+                         "a layer as fabricated and measured); default the device's [layer] thickness")
+    pr.add_argument("--outlet-pressure", default=None, metavar="P",
+                    help="with a device file: the outlet pressure with its unit (e.g. '102.7 kPa', a design.json's "
+                         "outlet_pressure_Pa), in place of the file's [outlet] pressure")
     pr.set_defaults(handler=_cmd_predict)
 
     s = sub.add_parser("solve", help="forward problem for formulas xi(x) and b/H(x)",

@@ -209,7 +209,10 @@ def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, layer=None, nu=Non
     """Inverse problem B: the layer profile xi (with beta, phi0, p0_bar) that gives a target gap.
 
     Without the layer's physics: the paper's inverse B (:func:`ehd_reduced.inverse.inverse_b`,
-    bit for bit). With them: the chosen model's inverse (the Winkler one, or
+    bit for bit). With them: the model is chosen for the layer the design makes (the thickness of
+    the Winkler design of the target, max Delta / x_c = its beta / kappa, which the extended
+    inverses start from; ``beta`` is the starting thickness inverse B rescales), and the chosen
+    model's inverse (the Winkler one, or
     :func:`ehd_reduced.extended.inverse_b_extended` with the model's film and layer), its choice
     in the result's ``layer_model`` and its verifying forward solve's. ``tol`` defaults to 1e-6
     for the Winkler layer, 1e-2 for the extended models (their own accuracy); ``**options``: the
@@ -221,10 +224,13 @@ def inverse_b(gap, b_over_H=0.0, *, gamma, kappa, phi0, beta, layer=None, nu=Non
     if spec is None:
         return inverse.inverse_b(gap, b_over_H, **common, **options)
     common["beta"] = beta = _beta(spec, beta)
-    choice = _choice(spec, beta, kappa, gamma, problem="inverse_b")
+    # the model is chosen for the layer the design makes: the Winkler design's thickness (the
+    # extended inverses start from it), not the starting beta, which inverse B rescales
+    winkler = inverse.inverse_b(gap, b_over_H, **common)
+    choice = _choice(spec, winkler.beta, kappa, gamma, problem="inverse_b")
     if choice.model == "winkler":
         _refuse(options, (), "winkler", "inverse_b")
-        des = inverse.inverse_b(gap, b_over_H, **common)
+        des = winkler
     else:
         _refuse(options, EXTENDED_INVERSE_B, choice.model, "inverse_b")
         des = extended.inverse_b_extended(gap, b_over_H, **common, **_method_keywords(choice, spec), **options)
