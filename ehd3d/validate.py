@@ -477,6 +477,57 @@ def work_precision_rows(results):
     return rows
 
 
+def honesty_rows(results):
+    """Per scene and reduced model: its actual error against the validation's extrapolated gap, the
+    layer map's expected error (against the map's references) and the bound (expected plus the
+    references' own discretisation error), and whether auto picks it (ehd_reduced.layer_models)."""
+    import geo
+    from ehd_reduced import layer_models as lm
+    rows = []
+    for r in results:
+        if "gap_ext" not in r:
+            continue
+        try:
+            sc = geo.load(ROOT / "scenes" / f"{r['scene']}.toml")
+        except (ValueError, OSError):
+            continue
+        d = sc.design()
+        width = math.inf if sc.dimension == 2 else sc.geometry.width
+        layer = lm.Layer(nu=sc.nu, ends=sc.boundary.layer_ends, width=width,
+                         sides=None if sc.dimension == 2 else (sc.boundary.layer_sides or "free"))
+        c = lm.choose(layer, d.beta / d.kappa, d.kappa)
+        scale = max(abs(g) for g in r["gap_ext"])
+        for m, e in c.alternatives.items():
+            key = lm.SERIES_KEYS[lm.MODELS[m].series][0]
+            if e is None or r.get(key) is None:
+                continue
+            act = r[key] / scale
+            bound = None if c.reference_error is None else e + c.reference_error
+            rows.append(dict(scene=r["scene"], model=m, auto=m == c.model, actual=act, expected=e, bound=bound,
+                             within=bound is not None and act <= bound))
+    return rows
+
+
+def honesty_table(results):
+    """The report's table of the stated expected errors against the actual ones."""
+    rows = honesty_rows(results)
+    held = sum(r["within"] for r in rows)
+    auto = [r for r in rows if r["auto"]]
+    lines = ["", "## Expected against actual error of the reduced models", "",
+             "Each reduced model's max |gap - gap_ext| / max gap_ext (actual) against what `ehd_reduced.layer_models` "
+             "states for the scene's layer: the layer map's expected error (against its references) and the bound, "
+             "the expected error plus the references' own discretisation error (the validation's largest at their "
+             f"level). Within the bound: {held} of {len(rows)}; auto's picks: {sum(r['within'] for r in auto)} of "
+             f"{len(auto)}.", "",
+             "| scene | model | auto | actual | expected | bound | within |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['scene']} | {r['model']} | {'yes' if r['auto'] else ''} | {100 * r['actual']:.3g} % | "
+                     f"{100 * r['expected']:.3g} % | "
+                     + ("–" if r["bound"] is None else f"{100 * r['bound']:.3g} %")
+                     + f" | {'yes' if r['within'] else 'no'} |")
+    return lines
+
+
 def work_precision_table(results):
     """The report's error-against-run-time table, every reduced model beside the reference's levels."""
     rows = work_precision_rows(results)
@@ -534,6 +585,7 @@ def report(results, stability, sensitivity, levels, ranks, total_s, out: Path):
                      f"{_models(lv, 'fluid_model')} | {_models(lv, 'layer_solver')} |")
     lines += layer_models_table(results, sensitivity)
     lines += work_precision_table(results)
+    lines += honesty_table(results)
     lines += levels_table(results)
     lines += ["", "## Stability sweep: stiff and extreme cases", "",
               "Each case at the level(s) shown; with two levels, `mesh change` is the max change of the midplane gap "

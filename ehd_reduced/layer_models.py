@@ -429,7 +429,29 @@ def _costs(points):
     return out
 
 
-def build_table(csv_path, cells_csv=None) -> dict:
+def _read_reference_error(summary_path):
+    """The map's references' own discretisation error, per class ("slit": the 2D references at the
+    fine level; "finite": the 3D ones at the medium level), from the validation's Richardson
+    extrapolation (ehd3d validate's summary.json): the largest max |gap_level - gap_ext| / max
+    gap_ext over its scenes of that class at that level."""
+    summary = json.loads(Path(summary_path).read_text())
+    out = {"slit": [], "finite": []}
+    for r in summary["results"]:
+        if "gap_ext" not in r or "level_errors" not in r:
+            continue
+        cls, level = ("slit", "fine") if r["scene"].endswith("-2d") else ("finite", "medium")
+        e = r["level_errors"].get(level)
+        if e is not None:
+            out[cls].append((e / max(abs(g) for g in r["gap_ext"]), r["scene"]))
+    res = {}
+    for cls, vals in out.items():
+        if vals:
+            e, scene = max(vals)
+            res[cls] = dict(error=e, scene=scene, level="fine" if cls == "slit" else "medium", scenes=len(vals))
+    return res
+
+
+def build_table(csv_path, cells_csv=None, validation=None) -> dict:
     """The rule's data from the layer map's CSV (and optionally the 3D layer's cell study):
     its points (class, coordinates, each model's error), the margins and the models' measured
     costs, with provenance (path, sha256, git commit, date, what the errors are measured
@@ -454,6 +476,15 @@ def build_table(csv_path, cells_csv=None) -> dict:
                                   "medium level with the Reynolds film (its own discretisation error about 0.3-1 % "
                                   "of the max gap, not included); the 3D layer at 40 x 2 x 14 cells"))
     table = dict(format=FORMAT, provenance=prov, points=points, margins=_margins(points), costs=_costs(points))
+    if validation is not None:
+        validation = Path(validation)
+        prov["generated_by"] += f" --validation {_rel(validation)}"
+        table["reference_error"] = dict(
+            summary=_rel(validation), sha256=_sha256(validation), made_by="python3 -m ehd3d validate",
+            what=("the map's references' own discretisation error: the largest max |gap_level - gap_ext| / max "
+                  "gap_ext of the validation's scenes of the class at the references' level, gap_ext the Richardson "
+                  "extrapolation of the coarse, medium and fine levels"),
+            classes=_read_reference_error(validation))
     if cells_csv is not None:
         cells_csv = Path(cells_csv)
         table["layer_3d_cells"] = dict(
@@ -534,10 +565,20 @@ class Choice:
     basis: tuple = ()
     alternatives: dict = field(default_factory=dict)
     mesh_change: float | None = None
+    reference_error: float | None = None
+
+    @property
+    def bound(self) -> float | None:
+        """The expected error against the exact solution: ``expected_error`` (against the map's
+        references) plus the references' own discretisation error; None where either is unknown."""
+        if self.expected_error is None or self.reference_error is None:
+            return None
+        return self.expected_error + self.reference_error
 
     def record(self) -> dict:
         """The result's ``layer_model`` entries: model, reason, expected_error (and the rest)."""
         return dict(model=self.model, reason=self.reason, expected_error=self.expected_error,
+                    reference_error=self.reference_error, bound=self.bound,
                     cells=None if self.cells is None else list(self.cells), holds=self.holds,
                     extrapolated=self.extrapolated, basis=list(self.basis), alternatives=dict(self.alternatives),
                     mesh_change=self.mesh_change)
@@ -762,10 +803,16 @@ def choose(layer: Layer, beta_over_kappa, kappa=None, *, table=None, models=None
             parts.append(f"its gap changes by {_pct(mc)} of the max gap from 2 to {p['finest_ny']} cells through the "
                          f"thickness at {p['point']} (the reduced 3D layer alone: an estimate of its own mesh error, "
                          f"not an error against a 3D reference)")
+    ref = (table.get("reference_error") or {}).get("classes", {}).get("slit" if cls == "slit" else "finite")
+    ref_err = None if ref is None else float(ref["error"])
+    if ref_err is not None and ends_known:
+        parts.append(f"against the exact solution up to {_pct(val + ref_err)}: the references' own discretisation "
+                     f"error adds up to {_pct(ref_err)} ({ref['scene']} at the {ref['level']} level, the largest of "
+                     f"the validation's {ref['scenes']} scenes)")
     reason = "; ".join(parts)
     return Choice(model=model.name, reason=reason, expected_error=val if ends_known else None, cells=cells,
                   holds=bool(holds and ends_known), extrapolated=extrapolated or not ends_known, basis=basis,
-                  alternatives=alternatives, mesh_change=mesh_change)
+                  alternatives=alternatives, mesh_change=mesh_change, reference_error=ref_err)
 
 
 def _reference(table, cls):
@@ -897,6 +944,8 @@ def main(argv=None) -> int:
     b.add_argument("csv")
     b.add_argument("json")
     b.add_argument("--cells", default=None, help="the 3D layer's cell study (docs/layer-3d-cells.csv)")
+    b.add_argument("--validation", default=None,
+                   help="the validation's summary.json: the references' own discretisation error")
     sub.add_parser("table", help="print the README's table")
     c = sub.add_parser("choose", help="print the choice for one layer")
     c.add_argument("--nu", type=float, required=True)
@@ -909,7 +958,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.cmd == "build":
-            table = build_table(args.csv, args.cells)
+            table = build_table(args.csv, args.cells, args.validation)
             out = Path(args.json)
             out.parent.mkdir(parents=True, exist_ok=True)
             out.write_text(json.dumps(table, indent=1, sort_keys=True, allow_nan=False) + "\n")

@@ -365,10 +365,11 @@ def _strip(table):
 def test_the_json_is_what_build_table_makes_from_the_layer_map():
     """Fails when docs/layer-map.csv (or the cell study) changes and the JSON was not
     regenerated: python3 -m ehd_reduced.layer_models build docs/layer-map.csv
-    ehd_reduced/data/layer_map.json --cells docs/layer-3d-cells.csv"""
+    ehd_reduced/data/layer_map.json --cells docs/layer-3d-cells.csv --validation validation/summary.json"""
     lm.check_table(MAP_CSV)
     cells = CELLS_CSV if "layer_3d_cells" in TABLE else None
-    built = json.loads(json.dumps(lm.build_table(MAP_CSV, cells), sort_keys=True))
+    summary = ROOT / "validation" / "summary.json" if "reference_error" in TABLE else None
+    built = json.loads(json.dumps(lm.build_table(MAP_CSV, cells, summary), sort_keys=True))
     assert _strip(built) == _strip(TABLE)
     assert TABLE["provenance"]["csv"] == "docs/layer-map.csv"
     assert len(TABLE["points"]) == 42

@@ -78,3 +78,20 @@ def test_auto_refuses_the_options_it_chooses_itself(capsys):
         assert cli.main(["predict", "--case", "fig3b", "--layer-model", "auto", "--width", "1", *flag]) == 2
         err = capsys.readouterr().err
         assert f"{flag[0]} does not apply with --layer-model auto" in err and err.count("\n") == 1
+
+
+def test_the_stated_bound_holds_auto_against_the_validations_extrapolated_references():
+    """The bound each choice states (the layer map's expected error plus its references' own
+    discretisation error, ehd_reduced/data/layer_map.json's reference_error) against the actual
+    error of the pick on every appendix scene of the committed validation (summary.json: the
+    reduced model's gap against the Richardson extrapolation). In the slit the validation's fine 2D
+    runs and the layer map's differ by up to 1e-4 of the max gap (plane-strain at fig3b-table2-2d
+    and fig6a-table2-2d: 0.16 and 0.25 % actual, 0.15 and 0.23 % on the map, bounds 0.16 and
+    0.24 %): held to that; at finite width the bound holds as stated."""
+    from ehd3d.validate import honesty_rows
+    summary = json.loads((ROOT / "validation" / "summary.json").read_text())
+    rows = [r for r in honesty_rows(summary["results"]) if r["auto"]]
+    assert len(rows) == 12
+    for r in rows:
+        slack = 1e-4 if r["scene"].endswith("-2d") else 0.0
+        assert r["actual"] <= r["bound"] + slack, r
