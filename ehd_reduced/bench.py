@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from . import cases, cmdline, model
+from . import cases, cmdline, model, params
 from ._io import save_figure
 from .forward import solve
 
@@ -50,7 +50,7 @@ def _timed(fn, min_runs=5, min_time=0.3):
 
 def problems():
     """The benchmark problems: name -> (solve kwargs, exact p callable or None)."""
-    d = cases._system("table1").dimensionless()
+    d = params.system("table1").dimensionless()
     k = cases.KAPPA
     a = d.phi0 / d.gamma
     out = {"uniform, b = H (closed form)": (
