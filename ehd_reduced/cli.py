@@ -274,7 +274,8 @@ def _device_summary(res, out):
     lines += [f"  note: {t}" for t in res.notes]
     lines += [f"  warning: {c.message}" for c in tuple(res.device.checks) + tuple(res.checks)
               if c.severity == "warning"]
-    lines.append(f"wrote {out}: design.json, layer.csv, design.png")
+    lines.append(f"wrote {out}: design.json, layer.csv, design.png; the 3D check: docker/run mpirun -n 2 python3 -m "
+                 f"ehd3d run {out}/check-3d.toml --out {out}-3d")
     return "\n".join(lines)
 
 

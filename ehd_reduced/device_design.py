@@ -25,6 +25,7 @@ Uses numpy and matplotlib (for the figure), and the device module's pint.
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -316,13 +317,52 @@ def _figure(res: DeviceResult):
     return fig
 
 
+#: the 3D check's coarse mesh (each level doubles every count): the paper's scenes' counts
+CHECK_CELLS = dict(nx=40, ny_fluid=1, ny_solid=1, nz=6)
+#: the 3D check's cell next to the fluid's side wall, in units of H (the paper's scenes: 5 H)
+SIDE_WALL_CELL_H = 5.0
+
+
+def check_scene(res: DeviceResult, device_path: str) -> str:
+    """The scene file of the 3D check of a result (``ehd3d run``): the device, the layer of
+    layer-profile.csv (x_mm from -L to L, delta_mm) at the result's outlet pressure, a coarse mesh
+    from the device's proportions (the side-wall cell SIDE_WALL_CELL_H x H)."""
+    dev = res.device
+    lines = ["# The 3D check of this layer (ehd3d: Navier-Stokes and elasticity, coupled):",
+             "#   docker/run mpirun -n 2 python3 -m ehd3d run check-3d.toml --out ../check-3d",
+             "# (--level medium or fine for a finer mesh; gap_midplane.csv compares it with the reduced model)",
+             "[case]", f"device = {json.dumps(str(device_path))}", "", "[geometry]"]
+    if dev.slit:
+        lines += ["dimension = 2"]
+    else:
+        lines += ["dimension = 3", "symmetry = true"]
+    lines += ["", "[mesh]", 'level = "coarse"']
+    if not dev.slit:
+        zg = min(1e6, max(4.0, dev.W / (SIDE_WALL_CELL_H * dev.H) + 1.0))
+        lines.append(f"z_grading = {zg:.6g}  # the cell next to the side wall: W / (z_grading - 1) = "
+                     f"{1e3 * dev.W / (zg - 1):.3g} mm")
+    lines += ["", "[mesh.coarse]"] + [f"{k} = {v}" for k, v in CHECK_CELLS.items() if not (dev.slit and k == "nz")]
+    lines += ["", "[layer]", 'profile = "layer-profile.csv"', f"p0_Pa = {res.outlet_pressure_Pa!r}", ""]
+    return "\n".join(lines)
+
+
 def write(res: DeviceResult, out, tool="ehd_reduced design") -> Path:
-    """design.json, layer.csv and design.png in ``out``, built beside it and swapped in whole."""
+    """design.json, layer.csv, design.png, and the 3D check's scene (check-3d.toml with
+    layer-profile.csv) in ``out``, built beside it and swapped in whole."""
+    import os
+
     from ._io import OutputDir, save_figure, write_json, write_text
     with OutputDir(out, tool=tool) as od:
         write_json(od.tmp / "design.json", res.record())
         lines = ["x_mm,thickness_mm"] + [f"{1e3 * a:.9g},{1e3 * b:.9g}" for a, b in zip(res.x_m, res.thickness_m)]
         write_text(od.tmp / "layer.csv", "\n".join(lines) + "\n")
+        L = res.device.L
+        prof = ["x_mm,delta_mm"] + [f"{1e3 * (a - L):.12g},{1e3 * b:.12g}" for a, b in zip(res.x_m, res.thickness_m)]
+        prof[1] = f"{-1e3 * L:.12g},{1e3 * res.thickness_m[0]:.12g}"
+        prof[-1] = f"{1e3 * L:.12g},{1e3 * res.thickness_m[-1]:.12g}"
+        write_text(od.tmp / "layer-profile.csv", "\n".join(prof) + "\n")
+        device_path = os.path.relpath(Path(res.device.source).resolve(), od.target.resolve())
+        write_text(od.tmp / "check-3d.toml", check_scene(res, device_path))
         import matplotlib.pyplot as plt
         fig = _figure(res)
         save_figure(fig, od.tmp / "design.png")

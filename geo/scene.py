@@ -10,8 +10,13 @@ Sections and keys (defaults in brackets; "3D only" keys are an error in a 2D
 scene, so a scene holds only what its case needs)::
 
     [case]
-    name = "fig3b"             # an ehd_reduced case (cases.NAMES), required
-    system = "table1"          # "table1" | "table2", required
+    name = "fig3b"             # an ehd_reduced case (cases.NAMES), required (or device)
+    system = "table1"          # "table1" | "table2", required (or device)
+    # device = "my-device.toml"  # instead of name and system: a device file (ehd_reduced.device)
+    #                          # in physical units: its channel, layer, fluid, slip and target; then
+    #                          # width, layer_ends and layer_sides default to the device's (and must
+    #                          # agree with it); the layer is [layer]'s, else the device target's
+    #                          # inverse-B design with the Winkler layer
     target = "2 - tanh(x)"     # optional: custom target gap(x), x in [-1/kappa, 1/kappa]
     slip = "10*exp(-x**2)"     # optional: custom slip b/H(x) for the inverse-B design
 
@@ -107,6 +112,7 @@ class CaseSpec:
     system: str
     target: Formula | None = field(default=None, compare=False)
     slip: Formula | None = field(default=None, compare=False)
+    device: Any = field(default=None, compare=False, repr=False)  # an ehd_reduced.device.Device
 
 
 @dataclass(frozen=True)
@@ -225,7 +231,9 @@ class Scene:
     # -- the system
     @property
     def system(self):
-        """The ehd_reduced System (Table I or II) before inverse-B rescaling."""
+        """The ehd_reduced System (Table I or II, or the device's) before inverse-B rescaling."""
+        if self.case.device is not None:
+            return self.case.device.system
         return _system(self.case.system)
 
     @property
@@ -283,6 +291,8 @@ class Scene:
         ValueError) raises the same exception with a message that starts with the
         scene file and names the key, e.g. ``scenes/x.toml: [case] target: ...``."""
         c = self.case
+        if c.device is not None:
+            return _device_design(self.source, c.device, self.layer)
         try:
             if self.layer is not None:
                 return _profile_design(c.name, c.system, None if c.slip is None else c.slip.text,
@@ -297,6 +307,8 @@ class Scene:
     def target(self):
         """The target gap of the case as a callable of the reduced x (the scene's custom
         ``target``, else the case's own; None for the forward-only cases fig2a and fig3a)."""
+        if self.case.device is not None:
+            return self.case.device.target_gap if self.case.device.has_target else None
         if self.case.target is not None:
             return self.case.target
         return _cases.TARGETS.get(self.case.name)
@@ -342,7 +354,8 @@ class Scene:
         """The resolved scene as plain JSON-ready data (for mesh.json and results)."""
         g = self.geometry
         d = dict(source=self.source,
-                 case=dict(name=self.case.name, system=self.case.system),
+                 case=(dict(name=self.case.name, system=self.case.system) if self.case.device is None else
+                       dict(device=self.case.device.source)),
                  geometry=dict(dimension=g.dimension),
                  boundary=dict(layer_ends=self.boundary.layer_ends),
                  mesh=dict(level=self.mesh.level, thin_floor=self.mesh.thin_floor, x_grading=self.mesh.x_grading,
@@ -411,6 +424,49 @@ def _profile_design(name, system_name, slip_text, x_mm, delta_mm, p0_Pa, path):
                              steps=(f"the layer profile of {path} ({len(x)} points) at p0 = {p0_Pa:.9g} Pa",
                                     "forward solve (Winkler) of that layer with the case's slip"),
                              forward=fwd, groups=groups)
+
+
+_DEVICE_DESIGNS: dict = {}
+
+
+def _device_design(source, dev, layer):
+    """A CaseResult for a device scene: the forward solve (Winkler) of the [layer] profile at its
+    p0_Pa with the device's slip, or the device target's inverse-B design (the paper's inverse B,
+    Winkler layer, at the device's outlet pressure or outlet thickness); cached per scene."""
+    key = (source, None if layer is None else (layer.path, layer.x_mm, layer.delta_mm, layer.p0_Pa))
+    if key in _DEVICE_DESIGNS:
+        return _DEVICE_DESIGNS[key]
+    from scipy.interpolate import PchipInterpolator
+
+    from ehd_reduced import solve
+    d = dev.groups
+    name = Path(dev.source).name
+    if layer is not None:
+        L_mm = 1e3 * dev.L
+        x = np.asarray(layer.x_mm, dtype=float)
+        delta = np.asarray(layer.delta_mm, dtype=float)
+        beta = float(delta.max()) / L_mm
+        xr = x / (d.kappa * L_mm)
+        xr[0], xr[-1] = -1.0 / d.kappa, 1.0 / d.kappa
+        groups = Dimensionless(gamma=d.gamma, kappa=d.kappa, beta=beta, phi0=beta * dev.pressure_scale / dev.M,
+                               p0_bar=layer.p0_Pa / dev.pressure_scale)
+        fwd = solve(PchipInterpolator(xr, delta / delta.max()), dev.slip_input, gamma=groups.gamma,
+                    kappa=groups.kappa, phi0=groups.phi0, p0_bar=groups.p0_bar)
+        res = _cases.CaseResult(name="device", title=f"{name} (layer from {layer.path})", system=name,
+                                steps=(f"the layer profile of {layer.path} ({len(x)} points) at p0 = "
+                                       f"{layer.p0_Pa:.9g} Pa", "forward solve (Winkler) with the device's slip"),
+                                forward=fwd, groups=groups)
+    else:
+        if not dev.has_target:
+            raise ValueError(f"{source}: [case] device {dev.source}: it has no [target], so the scene needs a "
+                             "[layer] (profile and p0_Pa)")
+        des = _inverse_b(dev.target_gap, dev.slip_input, gamma=d.gamma, kappa=d.kappa, phi0=d.phi0, beta=d.beta,
+                         x=np.linspace(-1.0 / d.kappa, 1.0 / d.kappa, 1001))
+        res = _cases.CaseResult(name="device", title=f"{name} (inverse B, Winkler layer)", system=name,
+                                steps=("inverse B (the paper's, Winkler layer) of the device's target",),
+                                forward=des.forward, groups=d, design=des)
+    _DEVICE_DESIGNS[key] = res
+    return res
 
 
 def read_profile(path, L_mm: float, source: str = "") -> tuple[tuple, tuple]:
@@ -607,9 +663,24 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
     sect = {k: _Reader(source, k, top.table.get(k, {})) for k in known}
 
     r = sect["case"]
-    case = CaseSpec(name=r.take("name", str, required=True, allowed=_cases.NAMES),
-                    system=r.take("system", str, required=True, allowed=SYSTEMS),
-                    target=r.take("target", Formula), slip=r.take("slip", Formula))
+    dev = None
+    if "device" in r.table:
+        for k in ("name", "system", "target", "slip"):
+            r.forbid(k, "with [case] device (the device file gives the channel, layer, fluid, slip and target)")
+        raw = r.take("device", str, required=True)
+        dpath = Path(raw)
+        if not dpath.is_absolute() and not source.startswith("<"):
+            dpath = Path(source).parent / dpath
+        from ehd_reduced import device as _device
+        try:
+            dev = _device.load(dpath)
+        except OSError as exc:
+            raise ValueError(f"{source}: [case] device = {raw!r}: cannot read {dpath} ({exc.strerror})") from None
+        case = CaseSpec(name="device", system=Path(dev.source).name, device=dev)
+    else:
+        case = CaseSpec(name=r.take("name", str, required=True, allowed=_cases.NAMES),
+                        system=r.take("system", str, required=True, allowed=SYSTEMS),
+                        target=r.take("target", Formula), slip=r.take("slip", Formula))
     r.done()
 
     r = sect["geometry"]
@@ -619,19 +690,29 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
             r.forbid(k, "in a 2D scene (dimension = 2)")
         geometry = GeometrySpec(2)
     else:
-        geometry = GeometrySpec(3, width=r.take("width", float, required=True, lo=0.0, lo_open=True, hi=100.0),
-                                symmetry=r.take("symmetry", bool, False))
+        if dev is not None and dev.slit:
+            r.fail("dimension", f"is 3, but the device {dev.source} is the 2D slit (width = \"inf\"): use dimension = 2")
+        width = r.take("width", float, None if dev is None else dev.width_over_L, required=dev is None, lo=0.0,
+                       lo_open=True, hi=100.0)
+        if dev is not None and abs(width - dev.width_over_L) > 1e-9 * dev.width_over_L:
+            r.fail("width", f"= {width!r} is not the device's W / L = {dev.width_over_L!r} (leave it out: it is read "
+                   "from the device)")
+        geometry = GeometrySpec(3, width=width, symmetry=r.take("symmetry", bool, False))
     r.done()
 
     r = sect["boundary"]
-    ends = r.take("layer_ends", str, "rollers", allowed=LAYER_ENDS)
+    ends = r.take("layer_ends", str, "rollers" if dev is None else dev.ends, allowed=LAYER_ENDS)
+    if dev is not None and ends != dev.ends:
+        r.fail("layer_ends", f"= {ends!r} is not the device's [layer] ends = {dev.ends!r} (leave it out)")
     if dim == 2:
         for k in ("layer_sides", "fluid_sides"):
             r.forbid(k, "in a 2D scene (dimension = 2)")
         boundary = BoundarySpec(ends)
     else:
-        boundary = BoundarySpec(ends, r.take("layer_sides", str, "free", allowed=LAYER_SIDES),
-                                r.take("fluid_sides", str, "no-slip", allowed=FLUID_SIDES))
+        sides = r.take("layer_sides", str, "free" if dev is None else dev.sides, allowed=LAYER_SIDES)
+        if dev is not None and sides != dev.sides:
+            r.fail("layer_sides", f"= {sides!r} is not the device's [layer] sides = {dev.sides!r} (leave it out)")
+        boundary = BoundarySpec(ends, sides, r.take("fluid_sides", str, "no-slip", allowed=FLUID_SIDES))
     r.done()
 
     r = sect["mesh"]
@@ -692,7 +773,7 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scene:
         path = Path(prof)
         if not path.is_absolute() and not source.startswith("<"):
             path = Path(source).parent / path
-        xs, ds = read_profile(path, 1e3 * _system(case.system).L, source)
+        xs, ds = read_profile(path, 1e3 * (dev.L if dev is not None else _system(case.system).L), source)
         layer = LayerSpec(profile=prof, path=str(path), x_mm=xs, delta_mm=ds, p0_Pa=p0)
 
     return Scene(source=source, case=case, geometry=geometry, boundary=boundary, mesh=mesh, fluid=fluid, solver=solver,
