@@ -51,7 +51,7 @@ def test_my_device_round_trips_through_its_layer_csv(tmp_path, capsys):
     assert d["target_error"] <= 0.01
     # every input as written and in SI
     q = d["device"]["inputs"]["fluid"]["flow_rate"]
-    assert q["as_written"] == "20 uL/min" and q["si"] == pytest.approx(20e-9 / 60, rel=1e-12) and q["unit"] == "m^3/s"
+    assert q["as_written"] == "100 uL/min" and q["si"] == pytest.approx(100e-9 / 60, rel=1e-12) and q["unit"] == "m^3/s"
     p0 = d["outlet_pressure_Pa"]
     assert d["inlet_pressure_Pa"] - p0 == pytest.approx(d["pressure_drop_Pa"]) and d["pressure_drop_Pa"] > 0
     # the layer as the file gives it, solved again at the design's outlet pressure: the same height
