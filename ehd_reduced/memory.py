@@ -36,16 +36,17 @@ each with a cost measured per size (tracemalloc, and the RSS for C allocations):
 * at finite width the cross-sections (one section's layer at a time) and the width-averaged film
   (8 doubles per quadrature point x section point, 4.5 per output point x section point);
 * the film across the span: 14 + max(2 (nz + 1) + 8, 30) doubles per film point, and the
-  layer's dense surface compliance (8 doubles per free dof x node);
-* the 3D layer of nx x ny x nz Q2 cells (:func:`estimate_layer_3d`): its banded Cholesky,
-  2 (bandwidth + 1) dofs doubles with the half-bandwidth 6 NY NZ - 2 NY + 8 of the x-major
-  numbering (NY, NZ = 2 ny + 1, 2 nz + 1), beside its assembly; 0.75 GB at the default
-  40 x 2 x 14 cells, 2.6 PB at 400 x 64 x 400, refused before anything is allocated;
+  layer's dense surface compliance (2.5 doubles per free dof x node; inverse A's, 8);
+* the 3D layer of nx x ny x nz Q2 cells (:func:`estimate_layer_3d`): its banded Cholesky in
+  place, (bandwidth + 1) dofs doubles with the half-bandwidth (NY - 1)(6 NZ + 4) + 8 of the
+  x, z, y numbering (NY, NZ = 2 ny + 1, 2 nz + 1), beside its element matrices' upper
+  triangles; 0.24 GB at the default 40 x 2 x 14 cells, 1.3 PB at 400 x 64 x 400, refused before
+  anything is allocated;
 * the output grid (150 bytes per point), the Winkler start on the layer's nodes, and with the
   error estimate everything again on the half-resolution mesh.
 
-Measured against the peak RSS (:func:`measure_extended`, its table): 1.1 to 1.25 times for the
-3D layer, 1.0 to 1.5 for the plane-strain meshes and the films from 50 MB up; the 16 MiB
+Measured against the peak RSS (:func:`measure_extended`, its table): 1.04 to 1.13 times for
+the 3D layer, 1.0 to 1.5 for the plane-strain meshes and the films from 50 MB up; the 16 MiB
 allowance dominates the default slit solve (7 MB measured, estimate 27 MB).
 """
 from __future__ import annotations
@@ -238,9 +239,9 @@ print(json.dumps(dict(method=method if problem is None else 'inverse ' + problem
 # (nothing is built); each part's bytes are a per-size cost measured with tracemalloc (numpy's
 # allocations, the peak inside each phase) and, for SuperLU's factors (C), the peak RSS of a fresh
 # process. Machine: 2 cores, 24 GB, Linux, Python 3.11, numpy 2.4, scipy 1.17. The plane-strain
-# costs are HEAD's layer.py (assembled K, SuperLU); its speed-up in progress (the element matrices
-# kept, a condensed banded Cholesky, the dense compliance for the span film) measured within the
-# same estimates: 1.1 to 1.25 times its peak RSS on the meshes of measure_extended's table below.
+# costs were measured on the former layer.py (assembled K, SuperLU); today's (the element matrices
+# kept, a condensed banded Cholesky, the dense compliance for the span film) was measured within
+# the same estimates: 1.1 to 1.25 times its peak RSS on the meshes of measure_extended's table below.
 
 #: the plane-strain layer's assembly (ehd_reduced.layer.Layer): its peak over the bytes of its
 #: element matrices, ne (6 (q + 1))^2 doubles (with their int64 row and column indices and the
@@ -249,7 +250,8 @@ LAYER_ASSEMBLY = 11.5
 #: bytes kept per nonzero of its stiffness K (CSC; K has at most 8 q nonzeros per free dof,
 #: measured 7.98 q), with the load and surface maps; measured 12.3 (q = 8) to 14.2 (q = 2).
 LAYER_PER_NNZ = 16
-#: bytes of K's SuperLU factors per nonzero of K (peak RSS of splu); measured 9.5-12.1.
+#: bytes of K's factors per nonzero of K (the former SuperLU's, peak RSS of splu: measured
+#: 9.5-12.1; the condensed factorisation's within it, measure_extended's table).
 LAYER_LU_PER_NNZ = 16
 #: the coupled film + layer system's banded pattern (Layer.band): bytes per nonzero of K beside
 #: the band itself (its int64 index arrays); measured 73-82.
@@ -257,14 +259,16 @@ LAYER_BAND_PER_NNZ = 88
 #: Newton on that band: bands alive beside the kept pattern (its copy, the Jacobian's update,
 #: LAPACK's banded LU with its extra rows); measured 4.02-4.25.
 LAYER_NEWTON_BANDS = 4.5
-#: the layer's dense surface compliance (Layer.compliance, the film across the span's layer
-#: solves; inverse A's M): doubles per (free dof x node) at its peak (B densified, the solves on
-#: it); measured 6.1-7.3 (the condensed factorisation of layer.py's speed-up; SuperLU's solves
-#: took 2).
+#: the layer's dense surface compliance, doubles per (free dof x node) at its peak: inverse A's M,
+#: the condensed solves of the identity (B densified, the solves on it), measured 6.3-7.3
+#: (tracemalloc; the former SuperLU solves took 2) ...
 LAYER_COMPLIANCE = 8.0
+#: ... and Layer.compliance, the film across the span's layer solves (the condensed system's
+#: solves on the surface loads alone), measured 1.7-2.3.
+LAYER_SURFACE_COMPLIANCE = 2.5
 #: the width-averaged film (finite width): doubles per (quadrature point x section point) at the
 #: peak of its flux (the section's shape there, the gap, the conductance and its derivative with
-#: their temporaries); measured 5.4 with tracemalloc, 7.5 in the RSS (HEAD's layer.py: the heap
+#: their temporaries); measured 5.4 with tracemalloc, 7.5 in the RSS (the former layer.py: the heap
 #: keeps what the flux's temporaries free). Beside Newton's bands only the shape is alive: 1.0.
 WIDTH_FILM_QUAD = 8.0
 WIDTH_FILM_BESIDE_BANDS = 1.5
@@ -281,19 +285,28 @@ SPAN_FILM_MIXING = 30
 #: bytes per output point of an extended solve (its eight result arrays, the P2 interpolation of
 #: p and w onto the grid with its temporaries); measured 104 (tracemalloc), 123 (RSS).
 PER_EXTENDED_POINT = 150
-#: the 3D layer (ehd_reduced.layer3d.Layer3D), in units of its element matrices' bytes E =
-#: cells x 81^2 doubles: the peak of the CSR assembly (the 81 x 81 matrices, their int64 indices,
-#: the conversion); measured 7.92 on every mesh below.
-LAYER3D_ASSEMBLY = 8.0
-#: ... at the factorisation: the element arrays alive to the end of the constructor (the
-#: einsum A1, the matrices, the shape derivatives: 2.33) and K's CSR, whose arrays keep the COO's
-#: length (scipy's prune keeps a view of more than half its buffer: 1.5); measured 3.84.
-LAYER3D_ELEMENTS = 3.9
-#: ... and bytes per nonzero of the 3D stiffness (9 (8 nx + 1)(8 ny + 1)(8 nz + 1), the fixed
-#: dofs' included): its free block as COO (16 bytes per free nonzero) and the triangle's mask.
-LAYER3D_PER_NNZ = 17
-#: the 3D layer's estimate over its parts (the counted dofs, bandwidth and nonzeros are upper
-#: bounds, the dofs and bandwidth exact for free ends and sides).
+#: the 3D layer (ehd_reduced.layer3d.Layer3D), its steps in units of U = cells x 3321 doubles,
+#: the element matrices' upper triangles (Ku, alive until the band is summed) and of the cells:
+#: what stays beside Ku through the assembly, bytes per cell (the nodes' coordinates, the
+#: connectivity, the dofs; measured 1.7-3.2 k from 1000 cells on) and a fixed part (the index
+#: tables of the upper triangle, 0.26 MB) ...
+LAYER3D_PER_CELL = 3000
+LAYER3D_FIXED = 0.3e6
+#: ... the temporaries of the element matrices, made by chunks of LAYER3D_CHUNK_CELLS cells
+#: (layer3d._CHUNK): bytes per cell of a chunk (measured 134-141 k) ...
+LAYER3D_CHUNK = 140e3
+LAYER3D_CHUNK_CELLS = 32
+#: ... the load B on the loaded face while it is assembled and kept, bytes per entry (243 per
+#: face cell; measured 59-83 and 29-68) ...
+LAYER3D_LOAD = 70
+LAYER3D_LOAD_KEPT = 30
+#: ... the band's index arrays, built before the band: U's (measured 2.27-2.44) ...
+LAYER3D_INDEX = 2.4
+#: ... and beside the band while it is summed (its positions, measured 1.02-1.07 U); the band,
+#: (bandwidth + 1) dofs doubles, is factorised in place (no copy).
+LAYER3D_BESIDE_BAND = 1.1
+#: the 3D layer's estimate over its parts (the counted dofs are exact, the half-bandwidth an upper
+#: bound, exact with free sides and free ends or nx >= 3).
 LAYER3D_MARGIN = 1.05
 
 
@@ -339,24 +352,23 @@ def layer_sizes(n_elements: int, degree: int, ends: str = "rollers") -> dict:
 def layer_3d_sizes(nx: int, ny: int, nz: int, ends: str = "rollers", sides: str = "free") -> dict:
     """Sizes of the 3D layer (:class:`ehd_reduced.layer3d.Layer3D`) of nx x ny x nz Q2 cells.
 
-    Its nodes are the grid NX x NY x NZ = (2 nx + 1)(2 ny + 1)(2 nz + 1), numbered x-major,
-    node (i, j, k) -> (i NY + j) NZ + k, dof 3 node + component:
+    Its nodes are the grid NX x NY x NZ = (2 nx + 1)(2 ny + 1)(2 nz + 1), numbered x-major, then
+    z, then y: node (i, j, k) -> (i NZ + k) NY + j, dof 3 node + component:
 
     * ``dofs``: the free ones: 3 per node off the platform face (j = NY - 1, all fixed), less
       u_z on the symmetry plane z = 0 and the end and side conditions (inclusion-exclusion over
       the three components; exact);
     * ``bandwidth``: an element spans the nodes (i..i+2, j..j+2, k..k+2), so its dofs run from
-      3 node(i, j, k) to 3 node(i + 2, j + 2, k + 2) + 2: two x-layers of nodes and 2 NZ + 3
-      more, 6 NY NZ + 6 NZ + 8 dofs apart; between them lie the platform rows of two x-layers
-      (6 NZ fixed dofs) and 2 NY nodes of the symmetry plane (their u_z fixed), so the half-
-      bandwidth of the free dofs is at most 6 NY NZ - 2 NY + 8 (exact with free sides, ny and
-      nz >= 2 and an element clear of fixed end faces, nx >= 3 or free ends; fixed sides or
-      ends lower it by a few percent); with one cell through the thickness the
-      element's top row is the platform's: 3 (2 NY NZ + NZ + 2) + 2 dofs apart, less the same
-      6 NZ and 5 nodes of the symmetry plane, 15 NZ + 3;
-    * ``nnz``: the stiffness's nonzeros before the fixed dofs are dropped: Q2 couples a node
-      with 5 or 3 nodes along each axis, 8 n + 1 pairs along an axis of n cells, times the
-      3 x 3 components: 9 (8 nx + 1)(8 ny + 1)(8 nz + 1);
+      3 node(i, j, k) to 3 node(i + 2, j + 2, k + 2) + 2, 6 NZ NY + 6 NY + 8 apart (+ 5 instead
+      of + 8 with one cell through the thickness, ny = 1, where the last node is the platform's);
+      between them lie 2 NZ + 2 platform nodes (all three dofs fixed) and, for an element off the
+      symmetry plane, two of its columns (NY - 1 nodes, u_z fixed); with nz = 1 every element
+      starts on it, and the widest (the cells j = ny - 2 through the thickness, next to the
+      platform's; j = 0 when ny = 1) has 4 (2) more of its nodes in its range: the half-bandwidth
+      of the free dofs is (NY - 1)(6 NZ + 4) + c, c = 8 (5 for ny = 1, 4 for nz = 1, 3 for both),
+      exact with free sides and free ends or nx >= 3, an upper bound otherwise (fixed dofs of
+      the ends or sides between; checked against the layer on the 900 meshes nx <= 5, ny <= 4,
+      nz <= 5 with every end and side condition, and tests/test_reduced_layer3d.py);
     * ``face``: the loaded face's load entries, 243 per face cell (B, nx nz cells);
     * ``film``: the film's grid on the loaded face, NX x NZ.
     """
@@ -370,54 +382,71 @@ def layer_3d_sizes(nx: int, ny: int, nz: int, ends: str = "rollers", sides: str 
         fixed += (sym * NX * off + end * 2 * off * NZ + side * NX * off
                   - (sym and end) * 2 * off - (end and side) * 2 * off)
     dofs = 3 * NX * off * NZ - fixed
-    return dict(cells=nx * ny * nz, nodes=NX * NY * NZ, dofs=dofs,
-                bandwidth=6 * NY * NZ - 2 * NY + 8 if ny >= 2 else 15 * NZ + 3,
-                nnz=9 * (8 * nx + 1) * (8 * ny + 1) * (8 * nz + 1), face=243 * nx * nz, film=(NX, NZ))
+    c = 8 - 3 * (ny == 1) - 4 * (nz == 1) + 2 * (ny == 1 and nz == 1)
+    return dict(cells=nx * ny * nz, nodes=NX * NY * NZ, dofs=dofs, bandwidth=(NY - 1) * (6 * NZ + 4) + c,
+                face=243 * nx * nz, film=(NX, NZ))
 
 
 def estimate_layer_3d(nx: int, ny: int, nz: int, ends: str = "rollers", sides: str = "free") -> tuple:
     """(peak, kept) bytes of building the 3D layer of nx x ny x nz cells (:func:`layer_3d_sizes`).
 
-    peak = 1.05 max(8.0 E, 3.9 E + 17 nnz + 2 band) + the load's 40 bytes per entry, with
-    E = cells 81^2 8 bytes (the element matrices), band = (bandwidth + 1) dofs 8 bytes (LAPACK's
-    banded storage: the matrix and its Cholesky factor, a copy, are both alive at the end);
+    Its steps, each beside what the ones before keep (U = cells 3321 doubles, the element
+    matrices' upper triangles; base = U + 3000 bytes a cell + 0.3 MB; L = 243 nx nz load entries;
+    band = (bandwidth + 1) dofs doubles, LAPACK's banded storage):
+
+    peak = 1.05 max(base + 140 kB min(cells, 32),     the element matrices, by chunks of 32 cells
+                    base + 70 L,                      the load's assembly
+                    base + 30 L + 2.4 U,              the band's positions
+                    base + 30 L + 1.1 U + band)       the band summed (then factorised in place);
+
     kept = band + the load's 16 bytes per entry (what the cached layer holds).
 
-    Measured on this machine (2 cores, 24 GB, Linux, numpy 2.4, scipy 1.17), rollers ends and
-    free sides (where the counted dofs and bandwidth are exact): tracemalloc's peak of numpy's
-    allocations inside the constructor, and for two meshes the peak RSS of a fresh process
-    (:func:`measure_extended`: the whole solve_extended with the 3D layer, width 1, the error
-    estimate's coarser 3D layer included):
+    Measured on this machine (2 cores, 24 GB, Linux, numpy 2.4, scipy 1.17): tracemalloc's peak
+    of numpy's allocations inside the constructor (rollers ends and free sides, where the counted
+    dofs and bandwidth are exact, unless stated), and for the default mesh the peak RSS of a
+    fresh process (:func:`measure_extended`: the whole solve_extended with the 3D layer, width 1,
+    the error estimate's coarser 3D layer included):
 
-    ===========  ======  =========  ==============  ===========  ===================
-    cells        dofs    bandwidth  tracemalloc MB  estimate MB  estimate / measured
-    ===========  ======  =========  ==============  ===========  ===================
-    4 x 1 x 4    432     138        6.7             7.2          1.08
-    5 x 1 x 8    1032    258        16.7            18.0         1.08
-    6 x 2 x 5    1576    328        25.0            27.4         1.10
-    10 x 4 x 4   4224    476        75.9            82.8         1.09
-    20 x 1 x 20  9840    618        199             230          1.15
-    12 x 3 x 12  10800   1044       298             322          1.08
-    60 x 2 x 8   24064   508        454             502          1.11
-    30 x 6 x 6   27504   996        738             788          1.07
-    40 x 1 x 30  29240   918        736             833          1.13
-    40 x 2 x 14  27632   868        685             749          1.09
-    80 x 4 x 20  156480  2204       7290            7735         1.06
-    ===========  ======  =========  ==============  ===========  ===================
+    ==============================  ======  =========  ==============  ===========  =====  =========
+    cells                           dofs    bandwidth  tracemalloc MB  estimate MB  ratio  peak in
+    ==============================  ======  =========  ==============  ===========  =====  =========
+    1 x 1 x 1 (free, free)          48      47         0.424           0.493        1.16   elements
+    4 x 1 x 4                       432     121        2.93            3.16         1.08   elements
+    5 x 1 x 8                       1032    217        5.67            6.26         1.10   elements
+    6 x 2 x 5                       1576    288        7.48            8.07         1.08   band
+    4 x 3 x 3 (free, free)          1080    284        5.55            6.14         1.11   elements
+    3 x 2 x 2 (clamped, rollers)    260     133 (144)  2.28            2.45         1.07   elements
+    8 x 8 x 2 (free, clamped)       2992    452 (552)  18.4            22.2         1.21   band
+    10 x 4 x 4                      4224    472        25.5            27.3         1.07   band
+    20 x 1 x 20                     9840    505        65.1            69.9         1.07   band
+    12 x 3 x 12                     10800   932        106             113          1.06   band
+    200 x 1 x 2                     11208   73         38.6            42.6         1.10   positions
+    300 x 1 x 3 (free, free)        24040   97         86.5            95.4         1.10   positions
+    60 x 2 x 8                      24064   432        141             151          1.07   band
+    30 x 6 x 6                      27504   992        281             298          1.06   band
+    40 x 1 x 30                     29240   745        250             267          1.07   band
+    40 x 2 x 14                     27632   720        226             241          1.07   band
+    20 x 2 x 14 (clamped, clamped)  12948   696 (720)  106             115          1.09   band
+    80 x 4 x 20                     156480  2008       2885            3048         1.06   band
+    ==============================  ======  =========  ==============  ===========  =====  =========
 
-    The default mesh, 40 x 2 x 14, in a real solve: peak RSS 704 MB (the layer alone 698 MB),
-    solve estimate 768 MB (1.09); 80 x 4 x 20 in a real solve: peak RSS 6.33 GB (the layer alone
-    6.33 GB, its factorisation 150 s with tracemalloc on), solve estimate 7.75 GB (1.23). The RSS
-    falls below tracemalloc's count on large meshes: np.zeros leaves the pages of the band that
-    hold no nonzero untouched until the Cholesky copy fills them. So the estimate is 1.0 to 1.25
-    times the measured peak (tests/test_reduced_memory.py holds the ratio to tracemalloc's peak
-    on four small meshes within that).
+    (in brackets the counted half-bandwidth where it is an upper bound). The default mesh,
+    40 x 2 x 14, in a real solve: peak RSS 231 MB, solve estimate 261 MB (1.13); 80 x 4 x 20 built
+    in 14.4 s, 12.6 s of it the factorisation (tracemalloc on). The former assembly (a sparse K,
+    its band copied by the factorisation) peaked at 685 MB (tracemalloc) for 40 x 2 x 14 and at
+    7.29 GB for 80 x 4 x 20 (its factorisation 150 s). So the estimate is 1.06 to 1.21 times the measured peak
+    (tests/test_reduced_memory.py holds the ratio to tracemalloc's peak within 1.0 to 1.25 on five
+    small meshes, one for each step that can hold the peak).
     """
     s = layer_3d_sizes(nx, ny, nz, ends, sides)
-    E = 8.0 * 81 * 81 * s["cells"]
+    cells = s["cells"]
+    U = 8.0 * 3321 * cells
+    base = U + LAYER3D_FIXED + LAYER3D_PER_CELL * cells
     band = 8.0 * (s["bandwidth"] + 1) * s["dofs"]
-    peak = LAYER3D_MARGIN * max(LAYER3D_ASSEMBLY * E, LAYER3D_ELEMENTS * E + LAYER3D_PER_NNZ * s["nnz"] + 2 * band)
-    return peak + 40.0 * s["face"], band + 16.0 * s["face"]
+    loaded = base + LAYER3D_LOAD_KEPT * s["face"]
+    peak = LAYER3D_MARGIN * max(base + LAYER3D_CHUNK * min(cells, LAYER3D_CHUNK_CELLS), base + LAYER3D_LOAD * s["face"],
+                                loaded + LAYER3D_INDEX * U, loaded + LAYER3D_BESIDE_BAND * U + band)
+    return peak, band + 16.0 * s["face"]
 
 
 class _Peak:
@@ -523,7 +552,8 @@ def _extended(points, *, kappa, beta, width, ends, sides, degree, h_max, end_fra
         elif span and not sizes_only:
             nzh = (nzs + 1) // 2
             nn = s["nodes"]  # the span's columns solved at once: the layer's dense compliance, kept
-            acc.add(f"{tag}surface compliance", 8.0 * (LAYER_COMPLIANCE * s["free"] * nn + nn * nn), 8.0 * nn * nn)
+            acc.add(f"{tag}surface compliance", 8.0 * (LAYER_SURFACE_COMPLIANCE * s["free"] * nn + nn * nn),
+                    8.0 * nn * nn)
             acc.add(f"{tag}film across the span", _span_film(nn, nzh, 3 * s["free"] * nzh))
         if i == 0:  # the output grid: the result's arrays, and the width-averaged film on it
             width_out = 8.0 * WIDTH_FILM_OUTPUT * points * nzs if sections and not span else 0.0
@@ -615,8 +645,8 @@ def measure_extended(points: int = 1001, **options) -> dict:
     it) are in place before, so only the solve counts (sections included: their cache is
     emptied too).
 
-    Measured on this machine (2 cores, 24 GB), with layer.py's speed-up in progress (in brackets:
-    with HEAD's layer.py), peak RSS against the estimate:
+    Measured on this machine (2 cores, 24 GB), with today's layer.py and layer3d.py (in brackets:
+    the former layer.py, assembled K and SuperLU), peak RSS against the estimate:
 
     ===========================================  ===========  ===========  =====
     options                                      measured MB  estimate MB  ratio
@@ -629,21 +659,22 @@ def measure_extended(points: int = 1001, **options) -> dict:
     width=1, points=2e5 (averaged film)          762          892          1.17
     width=1, ends="free", h_max=0.01             255 (244)    289          1.13 (1.18)
     width=1, degree=2, h_max=0.002               285 (309)    348          1.22 (1.12)
-    width=1, film="span", h_max=0.01             1720 (142)   2126         1.24 (15)
-    width=1, layer_3d=True (40 x 2 x 14)         692          768          1.11
-    width=1, layer_3d=(80, 4, 20)                6327         7755         1.23
+    width=1, film="span", h_max=0.01             523 (142)    714          1.36 (5.0)
+    width=1, layer_3d=True (40 x 2 x 14)         231          261          1.13
+    width=1, layer_3d=(80, 4, 20)                2963         3068         1.04
     inverse_a_extended, ends="free", h_max=0.01  3354 (1833)  4359         1.30 (2.4)
     ===========================================  ===========  ===========  =====
 
-    The span film's and inverse A's rows are the speed-up's dense surface compliance (8 doubles
-    per free dof x node at its peak, LAYER_COMPLIANCE), which HEAD's SuperLU solves did not need.
+    The span film's and inverse A's rows are the dense surface compliance (2.5 and 8 doubles per
+    free dof x node at its peak, LAYER_SURFACE_COMPLIANCE and LAYER_COMPLIANCE), which the former
+    SuperLU solves did not need.
     """
     import json
     import subprocess
     import sys
     code = f"""
 import json, numpy as np
-from ehd_reduced import extended, memory, layer
+from ehd_reduced import extended, memory
 n, options = {points!r}, {options!r}
 {_MEASURE_PRELUDE}kw = dict(gamma=2e-4, kappa=0.2, phi0=8e-6, p0_bar=30.0, beta=0.02, nu=0.45, max_memory='inf')
 est = []
@@ -656,7 +687,7 @@ memory.check_extended = record
 warm = dict(options, layer_3d=(2, 1, 2) if options.get('layer_3d') else None)
 warm.pop('h_max', None)
 extended.solve_extended(xi, 0.0, x=np.linspace(-5, 5, 11), **warm, **kw)
-extended._LAYERS.clear(); extended._LAYERS_3D.clear(); extended._section.cache_clear(); layer._SECTIONS.clear()
+extended.clear_caches()
 est.clear()
 base = status('VmRSS')
 with open('/proc/self/clear_refs', 'w') as f:

@@ -261,20 +261,21 @@ def test_layer_argument_of_solve_and_inverse_b():
     assert isinstance(ext, er.ExtendedResult) and ext.layer_model["nu"] == 0.49
     direct = solve_extended(c.xi_at, 0.0, nu=0.49, beta=c.beta, **kw)
     np.testing.assert_array_equal(ext.gap, direct.gap)
-    with pytest.raises(ValueError, match="layer must be one of"):
-        er.solve(c.xi_at, 0.0, layer="pasternak", **kw)
-    with pytest.raises(ValueError, match="nu is required"):
+    # (the refusals in the words of the front, ehd_reduced.front; a layer's physics without a model
+    # name is the auto model there, no longer a refusal)
+    with pytest.raises(ValueError, match="layer must be a Layer, one of"):
+        er.solve(c.xi_at, 0.0, layer="pasternak", nu=0.49, beta=c.beta, **kw)
+    with pytest.raises(ValueError, match=r"nu \(the layer's Poisson ratio, in \[0, 0.5\)\) is required for "
+                                         r"layer='extended'"):
         er.solve(c.xi_at, 0.0, layer="extended", beta=c.beta, **kw)
-    with pytest.raises(ValueError, match="method: not an option of layer='extended'"):
+    with pytest.raises(ValueError, match="method: not an option of solve with model 'plane-strain'"):
         er.solve(c.xi_at, 0.0, layer="extended", nu=0.49, beta=c.beta, method="chebyshev", **kw)
-    with pytest.raises(ValueError, match="unknown option"):
+    with pytest.raises(ValueError, match=r"beta \(max Delta / L, the layer's thickness, > 0\) is required"):
         er.solve(c.xi_at, 0.0, nu=0.49, **kw)
     dkw = dict(gamma=c.gamma, kappa=c.kappa, phi0=c.phi0 * 0.02 / c.beta, beta=0.02, x=c.x)
     d0 = er.inverse_b(c.gap_target, 0.0, **dkw)
     d1 = er.inverse_b(c.gap_target, 0.0, layer="winkler", **dkw)
     assert np.array_equal(d0.xi, d1.xi) and d0.beta == d1.beta and d0.p0_bar == d1.p0_bar
-    with pytest.raises(ValueError, match="not an option of inverse_b with layer='winkler'"):
-        er.inverse_b(c.gap_target, 0.0, nu=0.49, **dkw)
     de = er.inverse_b(c.gap_target, 0.0, layer="extended", nu=0.49, **dkw)
     assert de.tol == 1e-2 and de.target_error <= 1e-2 * np.abs(de.gap_target).max()
 
@@ -333,3 +334,127 @@ def test_extended_inverse_reports_a_miss_only_when_asked_to_accept_it():
                            beta=des.beta, nu=0.49, x=des.x, estimate=False, degree=q, h_max=h, end_fraction=e)
     np.testing.assert_allclose(again.gap, des.gap, atol=1e-12)
     assert des.target_error == pytest.approx(np.abs(again.gap - des.gap_target).max(), rel=1e-9)
+
+
+# ------------------------------------------------------------------ the faster layer (issue 19): the same
+# matrices and solves as the quadrature assembly and sparse LU they replace
+def _reference_element_matrices(lay):
+    """The element matrices by direct quadrature (the assembly before the reference tensors)."""
+    m, q = lay.mesh, lay.mesh.degree
+    ne = len(m.edges) - 1
+    lam, g = ly.moduli(lay.nu)
+    tx, wx = ly._gauss01(4)
+    ty, wy = ly._gauss01(q + 2)
+    Nx, dNx = ly._lagrange(np.array([0.0, 0.5, 1.0]), tx)
+    Ny, dNy = ly._lagrange(ly._gll(q), ty)
+    h = np.diff(m.edges)
+    dl = lay.delta_nodes[np.stack([2 * np.arange(ne), 2 * np.arange(ne) + 1, 2 * np.arange(ne) + 2], 1)]
+    D, dD = dl @ Nx.T, (dl @ dNx.T) / h[:, None]
+    ax = dNx[None, :, None, :, None] / h[:, None, None, None, None] * Ny[None, None, :, None, :]
+    ay = np.broadcast_to(Nx[None, :, None, :, None] * dNy[None, None, :, None, :], (ne, 4, len(ty), 3, q + 1))
+    gx = (ax - (dD / D)[:, :, None, None, None] * ty[None, None, :, None, None] * ay).reshape(ne, -1, 3 * (q + 1))
+    gy = (ay / D[:, :, None, None, None]).reshape(ne, -1, 3 * (q + 1))
+    w = ((wx[None, :, None] * wy[None, None, :]) * (h[:, None, None] * D[:, :, None])).reshape(ne, -1, 1)
+    xx, yy, xy = (np.einsum("eqa,eqb->eab", w * a, b) for a, b in ((gx, gx), (gy, gy), (gx, gy)))
+    return np.block([[(lam + 2 * g) * xx + g * yy, lam * xy + g * np.transpose(xy, (0, 2, 1))],
+                     [lam * np.transpose(xy, (0, 2, 1)) + g * xy, (lam + 2 * g) * yy + g * xx]])
+
+
+@pytest.mark.parametrize("nu,ends,q", [(0.0, "rollers", 2), (0.3, "free", 4), (0.46, "clamped", 8),
+                                       (0.49, "rollers", 4), (0.499, "free", 8)])
+def test_layer_matrices_and_solves_are_the_quadrature_and_the_sparse_lu(nu, ends, q):
+    """The element matrices from the reference tensors are the direct quadrature's (to rounding);
+    the condensed banded Cholesky solves K U = B p as a sparse LU of K does, one pressure or many,
+    and the surface compliance is those solves' matrix."""
+    from scipy.sparse.linalg import splu
+    d = lambda x: 0.3 * (1 + 0.5 * np.cos(0.7 * np.asarray(x, float))) + 0.01 * np.asarray(x, float)  # noqa: E731
+    lay = ly.Layer(d, kappa=0.2, nu=nu, ends=ends, degree=q, h_max=0.1 if q < 8 else 0.05,
+                   end_fraction=0.25 if q < 8 else 0.05)
+    ref = _reference_element_matrices(lay)
+    assert np.abs(lay._ke - ref).max() <= 1e-12 * np.abs(ref).max()
+    x = lay.mesh.nodes
+    P = np.stack([np.cos(k * x) + 1.0 for k in range(12)], 1)
+    U = splu(lay.K.tocsc()).solve(lay.B @ P)
+    scale = np.abs(U).max()
+    assert np.abs(lay.displacement(P) - U).max() <= 1e-9 * scale
+    assert np.abs(lay.displacement(P[:, 3]) - U[:, 3]).max() <= 1e-9 * scale
+    w = lay.S @ U
+    assert np.abs(lay.solve(P) - w).max() <= 1e-9 * np.abs(w).max()  # 12 columns: the compliance's product
+    assert np.abs(lay.compliance() @ P[:, 5] - w[:, 5]).max() <= 1e-9 * np.abs(w).max()
+
+
+def test_indefinite_layer_falls_back_to_the_sparse_lu():
+    """A thickness that goes negative inside an element (a design's iterate with a step narrower than
+    the elements) makes K indefinite: the layer solves it by K's sparse LU, as before."""
+    e = ly.element_edges(0.2, 0.4, 0.4, h_max=0.1, end_fraction=0.25)
+    nodes = ly.p2_nodes(e)
+    dn = np.where(nodes < 0.3, 0.4, 0.007)
+    dn[np.searchsorted(nodes, 0.3)] = 0.05  # the midpoint of the element over the step
+    lay = ly.Layer(lambda z: dn if np.shape(z) == nodes.shape else np.interp(z, nodes, dn), kappa=0.2, nu=0.49,
+                   ends="rollers", degree=8, edges=e)
+    assert np.linalg.eigvalsh(lay._ke).min() < 0
+    from scipy.sparse.linalg import splu
+    u = lay.solve(np.ones(len(nodes)))
+    assert "lu" in lay._factor()
+    np.testing.assert_allclose(u, lay.S @ splu(lay.K.tocsc()).solve(lay.B @ np.ones(len(nodes))), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("sides", ["free", "clamped"])
+@pytest.mark.parametrize("degree", [8, 10])
+def test_sections_solved_together_are_the_layer_solves(sides, degree):
+    """section_shapes (condensed, folded at the midplane, vectorised over the sections) against a
+    Layer per section (section_shape): the same meshes and the same shapes within 1e-9 of their
+    maximum, for an odd and an even number of elements, thin and thick sections, nu up to 0.499
+    (1e-8 for a free section ten times taller than wide at nu = 0.499: both solves' own rounding)."""
+    ks = [-121, -100, -61, -48, -29, -1, 0, 1, 24, 40]
+    for nu in (0.0, 0.46, 0.499):
+        got = ly.section_shapes(ks, nu, sides, degree)
+        parity = set()
+        for k, (e, s) in zip(ks, got):
+            e2, s2 = ly.section_shape(k, nu, sides, degree)
+            assert np.array_equal(e, e2)
+            assert np.abs(s - s2).max() <= (1e-8 if k > 24 else 1e-9) * np.abs(s2).max(), (k, nu)
+            parity.add((len(e) - 1) % 2)
+        assert parity == {0, 1}
+    # the CrossSection takes them: its shapes are the batch's, interpolated as before
+    sec = ly.CrossSection((0.003, 0.07), nu=0.49, sides=sides, degree=degree)
+    e, s = ly.section_shape(-50, 0.49, sides, degree)
+    k = -50 - int(round(np.log(sec.r[0]) / np.log(ly.R_STEP)))
+    np.testing.assert_allclose(sec.shapes[k], ly.p2_interpolate(e, s, sec.z), rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match=r"degree must be an integer in \[2, 16\]; got 18"):  # as a Layer's
+        ly.section_shapes([0], 0.49, sides, 18)
+
+
+def test_span_film_reused_factorisation_is_the_direct_solve(monkeypatch):
+    """The span film's solves after the first (conjugate gradients preconditioned with the kept
+    factorisation) against a fresh banded Cholesky of each matrix: within 1e-11 of max p, through
+    conductances that change 10-fold (and a refactorisation when the iterations run long)."""
+    its = []
+    pcg = ly.SpanFilm._pcg
+
+    def counted(self, *a):
+        out = pcg(self, *a)
+        its.append(out[1])
+        return out
+    monkeypatch.setattr(ly.SpanFilm, "_pcg", counted)
+    x = np.linspace(-5.0, 5.0, 121)
+    z = 0.5 - 0.5 * np.cos(np.linspace(0.0, np.pi, 33))
+    film = ly.SpanFilm(x, z, W=5.0, side_wall=3e-4)
+    rng = np.random.default_rng(1)
+    for step in range(8):
+        amp = 2.0 / (1 + step) ** 2
+        g = 1.0 + 0.5 * np.cos(x)[:, None] + amp * (0.5 + rng.random()) * z[None, :] ** 6
+        c = g ** 3
+        p = film.pressure(c, g[:, -1])
+        fresh = ly.SpanFilm(x, z, W=5.0, side_wall=3e-4).pressure(c, g[:, -1])
+        assert np.abs(p - fresh).max() <= 1e-11 * np.abs(fresh).max(), step
+    assert len(its) >= 5 and max(its) > ly.SpanFilm.REFACTOR_AFTER  # reused, and refactorised once
+
+
+def test_the_layer_spells_its_names_and_side_wall_once():
+    """The end and side conditions are ehd_reduced.names' tuples, the side walls' coefficient is
+    ehd_reduced.side_wall's c(0) (the literal 0.3151244381 before: 4e-11 less)."""
+    from ehd_reduced import layer3d, names, side_wall
+    assert ly.ENDS is names.ENDS and ly.SIDES is names.SIDES
+    assert layer3d.ENDS is names.ENDS and layer3d.SIDES is names.SIDES
+    assert ly.C_SIDE_WALL == side_wall.C_NO_SLIP and abs(side_wall.C_NO_SLIP - 0.3151244381) < 1e-10

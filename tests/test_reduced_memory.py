@@ -182,7 +182,7 @@ def test_a_3d_layer_just_above_a_small_limit_is_refused_and_just_below_it_runs()
 
 def test_the_default_3d_layer_and_a_slit_solve_pass_under_the_default_limit():
     est3 = memory.estimate_extended(1001, **_solve_options(width=1.0, layer_3d=True))
-    assert 0.6e9 < est3 < 1e9 < memory.limit(), est3  # measured: 0.70 GB peak RSS (memory.estimate_layer_3d)
+    assert 0.23e9 < est3 < 0.3e9 < memory.limit(), est3  # measured: 0.231 GB peak RSS (memory.estimate_layer_3d)
     r = solve(XI, 0.0, layer="extended", width=1.0, layer_3d=True, estimate=False, **XKW)
     assert r.layer_model["layer_3d"]["cells"] == [40, 2, 14] and r.layer_model["layer_3d"]["dofs"] == 27632
     slit = solve(XI, 0.0, layer="extended", **XKW)
@@ -194,9 +194,12 @@ def test_max_memory_reaches_the_extended_solves(monkeypatch):
     with pytest.raises(MemoryLimitError, match=r"solve\(layer='extended'\) on 1001 points needs about .* above "
                                                r"the memory limit of 1.05 MB"):
         solve(XI, 0.0, layer="extended", max_memory="1M", **XKW)
-    with pytest.raises(MemoryLimitError, match=r"inverse_b\(layer='extended'\) on 1001 points needs about"):
+    # (the front designs with the Winkler layer first, its own check at 17.4 MB: a limit above it
+    # reaches the extended inverse's)
+    with pytest.raises(MemoryLimitError, match=r"inverse_b\(layer='extended'\) on 1001 points needs about .* above "
+                                               r"the memory limit of 21 MB"):
         inverse_b(GAP, 0.0, gamma=2e-4, kappa=0.2, phi0=2.846e-6, beta=0.02, layer="extended", nu=0.45,
-                  max_memory="1M")
+                  max_memory="20M")
     with pytest.raises(MemoryLimitError, match=r"inverse_a\(layer='extended'\) on 1001 points needs about"):
         inverse_a(GAP, XI, gamma=2e-4, kappa=0.2, phi0=2.846e-6, beta=0.02, layer="extended", nu=0.45,
                   max_memory="1M")
@@ -209,10 +212,15 @@ def test_max_memory_reaches_the_extended_solves(monkeypatch):
 
 
 @pytest.mark.parametrize("cells, ends, sides", [((6, 2, 5), "rollers", "free"), ((5, 1, 8), "rollers", "free"),
-                                                 ((4, 3, 3), "free", "free"), ((3, 2, 2), "clamped", "rollers")])
+                                                 ((4, 3, 3), "free", "free"), ((3, 2, 2), "clamped", "rollers"),
+                                                 ((120, 1, 2), "rollers", "free")])
 def test_the_3d_layer_estimate_bounds_its_measured_allocation(cells, ends, sides):
-    # numpy's allocations while the layer is built (its assembly, its banded matrix and Cholesky
-    # factor): the estimate is 1.0 to 1.25 times the peak (memory.estimate_layer_3d's table)
+    # numpy's allocations while the layer is built (its element matrices, the band's positions,
+    # the band and its Cholesky factor in place; the peak in the first for the small meshes, in
+    # the band for 6 x 2 x 5, in the positions for the thin 120 x 1 x 2): the estimate is 1.0 to
+    # 1.25 times the peak (memory.estimate_layer_3d's table)
+    from ehd_reduced import layer3d
+    assert memory.LAYER3D_CHUNK_CELLS == layer3d._CHUNK
     s = memory.layer_3d_sizes(*cells, ends=ends, sides=sides)
     tracemalloc.start()
     try:
@@ -222,11 +230,14 @@ def test_the_3d_layer_estimate_bounds_its_measured_allocation(cells, ends, sides
         tracemalloc.stop()
     est, kept = memory.estimate_layer_3d(*cells, ends=ends, sides=sides)
     assert 1.0 <= est / peak <= 1.25, (est, peak)
-    assert lay._cb.nbytes <= kept <= 1.2 * lay._cb.nbytes
+    held = lay._cb.nbytes + lay._B.data.nbytes + lay._B.indices.nbytes + lay._B.indptr.nbytes + lay._uy.nbytes
+    assert held <= kept <= 1.2 * held  # the Cholesky factor and the load (dominant on a thin mesh)
     # the sizes counted from the numbering against the matrix the layer built: the free dofs
-    # exactly, the half-bandwidth exactly where the sides are free (else from above)
+    # exactly, the half-bandwidth exactly where the sides are free and the ends free or nx >= 3
+    # (else from above)
     assert lay.dofs == s["dofs"]
-    assert lay.bandwidth == s["bandwidth"] if sides == "free" else lay.bandwidth <= s["bandwidth"]
+    exact = sides == "free" and (ends == "free" or cells[0] >= 3)
+    assert lay.bandwidth == s["bandwidth"] if exact else lay.bandwidth <= s["bandwidth"]
 
 
 def test_the_plane_strain_layer_sizes_are_those_it_builds():
