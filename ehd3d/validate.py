@@ -477,7 +477,7 @@ def work_precision_rows(results):
     return rows
 
 
-def honesty_rows(results):
+def honesty_rows(results, scenes=None):
     """Per scene and reduced model: its actual error against the validation's extrapolated gap, the
     layer map's expected error (against the map's references) and the bound (expected plus the
     references' own discretisation error), and whether auto picks it (ehd_reduced.layer_models)."""
@@ -488,7 +488,7 @@ def honesty_rows(results):
         if "gap_ext" not in r:
             continue
         try:
-            sc = geo.load(ROOT / "scenes" / f"{r['scene']}.toml")
+            sc = geo.load(Path(scenes or ROOT / "scenes") / f"{r['scene']}.toml")
         except (ValueError, OSError):
             continue
         d = sc.design()

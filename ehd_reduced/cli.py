@@ -383,7 +383,8 @@ def _check_layer_options(args):
                 continue
             extra = " (the Winkler layer has no thickness, end or side effects)" if flag != "--nu" else \
                 " (design with the Winkler layer is the paper's, at the system's nu; predict takes --nu)"
-            raise Refused(f"{flag} applies to --layer-model extended only{extra}")
+            raise Refused(f"{flag} does not apply to --layer-model winkler{extra}; give another --layer-model (auto, "
+                          "the default, or a model that has it)")
         return
     if args.layer_model != "extended":
         for flag in ("--film", "--layer-3d"):

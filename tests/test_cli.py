@@ -64,7 +64,7 @@ def test_design_grid_size_and_output_file(tmp_path):
 
 
 def test_design_summary_names_values_and_regularisation():
-    r = run_cli("design", "--case", "fig6a")
+    r = run_cli("design", "--case", "fig6a", "--layer-model", "winkler")  # the paper's design
     assert r.returncode == 0, r.stderr
     assert "beta = 0.181" in r.stdout
     assert "regularisation:" in r.stdout and "inverse C cap" in r.stdout

@@ -39,7 +39,7 @@ def test_predict_json_is_the_extended_model_of_the_paper_design():
     lib = solve_extended(c.xi_at, c.b_over_H_at, gamma=c.gamma, kappa=c.kappa, phi0=c.phi0, p0_bar=c.p0_bar,
                          beta=c.beta, nu=0.49, width=0.1, sides="clamped", x=c.x)
     np.testing.assert_allclose(d["gap"], lib.gap, rtol=1e-12)
-    w = run_cli("predict", "--case", "fig3b", "--system", "table2", "--json")  # Winkler, the default
+    w = run_cli("predict", "--case", "fig3b", "--system", "table2", "--layer-model", "winkler", "--json")
     assert w.returncode == 0, w.stderr
     dw = json.loads(w.stdout)
     np.testing.assert_allclose(dw["gap"], c.gap, rtol=1e-12)

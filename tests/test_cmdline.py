@@ -187,15 +187,18 @@ def test_a_negative_outlet_pressure_in_e_notation_is_a_value(capsys):
 # ------------------------------------------------------------ options that do not apply
 _PR = ("predict", "--case", "fig3b")
 _EXT = (*_PR, "--layer-model", "extended")
+_WK = (*_PR, "--layer-model", "winkler")
 
 
 @pytest.mark.parametrize("args, start", [
-    ((*_PR, "--width", "0.1"), "--width applies to --layer-model extended only"),
-    ((*_PR, "--sides", "clamped"), "--sides applies to --layer-model extended only"),
-    ((*_PR, "--ends", "free"), "--ends applies to --layer-model extended only"),
-    ((*_PR, "--film", "span"), "--film applies to --layer-model extended only"),
-    ((*_PR, "--layer-3d"), "--layer-3d applies to --layer-model extended only"),
-    (("design", "--case", "fig3b", "--nu", "0.3"), "--nu applies to --layer-model extended only"),
+    ((*_WK, "--width", "0.1"), "--width does not apply to --layer-model winkler"),
+    ((*_WK, "--sides", "clamped"), "--sides does not apply to --layer-model winkler"),
+    ((*_WK, "--ends", "free"), "--ends does not apply to --layer-model winkler"),
+    ((*_WK, "--film", "span"), "--film does not apply to --layer-model winkler"),
+    ((*_WK, "--layer-3d"), "--layer-3d does not apply to --layer-model winkler"),
+    (("design", "--case", "fig3b", "--layer-model", "winkler", "--nu", "0.3"),
+     "--nu does not apply to --layer-model winkler"),
+    ((*_PR, "--film", "span"), "--film does not apply with --layer-model auto"),
     ((*_EXT, "--width", "inf", "--sides", "clamped"), "--sides needs a finite --width: --width inf is the 2D slit"),
     ((*_EXT, "--sides", "free"), "--sides needs a finite --width: --width inf (the default) is the 2D slit"),
     ((*_EXT, "--width", "inf", "--film", "span"), "--film needs a finite --width"),
@@ -205,7 +208,8 @@ _EXT = (*_PR, "--layer-model", "extended")
     ((*_EXT, "--width", "1", "--layer-3d", "--film", "averaged"), "--film averaged does not apply with --layer-3d"),
     (("design", "--case", "fig3b", "--layer-model", "extended", "--width", "inf", "--sides", "free"),
      "--sides needs a finite --width"),
-    (("design", "--case", "fig3b", "--layer-model", "extended", "--n", "101"), "--n 101: the extended design runs on"),
+    (("design", "--case", "fig3b", "--system", "table2", "--layer-model", "extended", "--n", "101"),
+     "--n 101: the plane-strain design runs on"),
 ])
 def test_an_option_that_does_not_apply_is_refused_naming_it(args, start, capsys):
     # before: ignored (the run went on without it, exit 0)
@@ -216,27 +220,27 @@ def test_an_option_that_does_not_apply_is_refused_naming_it(args, start, capsys)
     assert time.perf_counter() - t0 < 2.0  # before anything ran
 
 
-@pytest.mark.parametrize("args", [
-    (*_PR,), (*_PR, "--nu", "0.3"), (*_EXT,), (*_EXT, "--width", "inf", "--ends", "free", "--nu", "0.3"),
-    (*_EXT, "--width", "1"), (*_EXT, "--width", "1", "--sides", "rollers"),
-    (*_EXT, "--width", "1", "--sides", "rollers", "--film", "averaged"), (*_EXT, "--width", "1", "--film", "span"),
-    (*_EXT, "--width", "1", "--layer-3d"), (*_EXT, "--width", "1", "--layer-3d", "--film", "span"),
-    (*_EXT, "--width", "1", "--layer-3d", "--sides", "rollers"),
+@pytest.mark.parametrize("args, model", [
+    ((*_WK,), "winkler"), ((*_WK, "--nu", "0.3"), "winkler"), ((*_EXT,), "plane-strain"),
+    ((*_EXT, "--width", "inf", "--ends", "free", "--nu", "0.3"), "plane-strain"),
+    ((*_EXT, "--width", "1"), "product"), ((*_EXT, "--width", "1", "--sides", "rollers"), "plane-strain"),
+    ((*_EXT, "--width", "1", "--sides", "rollers", "--film", "averaged"), "plane-strain"),
+    ((*_EXT, "--width", "1", "--film", "span"), "product-span"), ((*_EXT, "--width", "1", "--layer-3d"), "layer-3d"),
+    ((*_EXT, "--width", "1", "--layer-3d", "--film", "span"), "layer-3d"),
+    ((*_EXT, "--width", "1", "--layer-3d", "--sides", "rollers"), "layer-3d"),
 ])
-def test_the_combinations_that_apply_pass_with_the_settings_of_before(args):
-    from ehd_reduced import params
+def test_the_combinations_that_apply_pass_with_the_settings_of_before(args, model):
+    """--layer-model extended with --film and --layer-3d (the spelling of before) names the model of
+    ehd_reduced.layer_models it stood for, with the old defaults (width inf, sides free, ends rollers)."""
+    from ehd_reduced import front, params
     a = cli.build_parser().parse_args(list(args))
     cli._check_layer_options(a)
-    got = cli._layer_settings(a, params.system(a.system))
-    # the settings as the old defaults (width inf, sides free, ends rollers, film averaged) gave them
+    name, physics = cli._front_layer(a, params.system(a.system))
+    spec = front.layer_of(name, **physics)
     width = math.inf if a.width is None else a.width
-    want = dict(nu=0.46 if a.nu is None else a.nu, ends=a.ends or "rollers", width=width,
-                sides=(a.sides or "free") if math.isfinite(width) else None)
-    if math.isfinite(width):
-        want["film"] = "span" if a.layer_3d else (a.film or "averaged")
-        if a.layer_3d:
-            want["layer_3d"] = True
-    assert got == want
+    assert (spec.nu, spec.ends, spec.width) == (0.46 if a.nu is None else a.nu, a.ends or "rollers", width)
+    assert spec.sides == ((a.sides or "free") if math.isfinite(width) else None)
+    assert spec.model == model and (spec.cells is None or model == "layer-3d")
 
 
 def test_predict_with_the_winkler_layer_still_takes_nu(capsys):

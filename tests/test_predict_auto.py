@@ -90,7 +90,7 @@ def test_the_stated_bound_holds_auto_against_the_validations_extrapolated_refere
     0.24 %): held to that; at finite width the bound holds as stated."""
     from ehd3d.validate import honesty_rows
     summary = json.loads((ROOT / "validation" / "summary.json").read_text())
-    rows = [r for r in honesty_rows(summary["results"]) if r["auto"]]
+    rows = [r for r in honesty_rows(summary["results"], ROOT / "scenes") if r["auto"]]
     assert len(rows) == 12
     for r in rows:
         slack = 1e-4 if r["scene"].endswith("-2d") else 0.0
