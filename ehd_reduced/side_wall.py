@@ -52,4 +52,6 @@ def side_wall_coefficient(beta, terms: int = 200, bisections: int = 50) -> np.nd
     return (a * one / t).sum(axis=1) / q_inf
 
 
-C_NO_SLIP = float(side_wall_coefficient(0.0, terms=20000)[0])  # 0.31512443814...
+#: c(0) in closed form, 96/pi^5 sum over odd n of n^-5 (to 1e-17: the tail beyond 19999 is 1e-18);
+#: the series above gives it to 1e-12 (tests/test_side_wall.py); microseconds at import
+C_NO_SLIP = float(96.0 / np.pi**5 * np.sum(np.arange(1.0, 20000.0, 2.0) ** -5))  # 0.31512443814...
