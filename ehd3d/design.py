@@ -5,21 +5,28 @@ the reference itself, and the files to make it.
 
 The loop (output space mapping, with the reduced model as the approximate sensitivity):
 
-1. Start from the reduced model's layer for the scene's case and target: inverse B with the
-   extended layer (ehd_reduced.extended: the scene's nu, layer ends and, in 3D, W and the layer's
-   side faces), or with the paper's Winkler layer where the extended one does not apply.
+1. The reduced model is the one ehd_reduced.layer_models' auto rule picks for the scene's layer
+   (nu, layer ends and, in 3D, W/L and the layer's side faces, at the design's thickness): the
+   cheapest model expected within 1 % of the max gap (Winkler, the plane-strain slit, the product
+   layer with the averaged or the span film, the 3D layer), its reason and expected error printed
+   and kept in design.json. A layer the rule cannot take (nu = 1/2, a channel narrower than the
+   finite-width film's W >= 10 H) is refused (exit 2); a model that fails raises and says so:
+   no other model is tried. Start from that model's layer for the scene's case and target
+   (inverse B, then the model's least-squares fit of the target).
 2. Solve the layer with ehd3d (a whole ``ehd3d run`` of a scene file that holds the layer, at the
    loop's level) and measure its midplane gap g against the target T:
    error = max |g - T| / max T over the interface nodes.
 3. Correct: the reduced model R of the current layer plus the 3D defect is the next reduced
-   target, T' = R + omega (T - g), and the reduced inverse, started from the current layer,
+   target, T' = R + omega (T - g), and the reduced model's fit, started from the current layer,
    gives the next layer and outlet pressure (omega = 1, halved from the best layer when the error
-   grows). The system's data (E, nu, mu, Q, L, H, W, boundary conditions) stay fixed; the layer
-   is floored at the scene's thin_floor, as the mesh would.
+   grows; the defect mapped through the level's earlier solves, :func:`_mapped`). The system's
+   data (E, nu, mu, Q, L, H, W, boundary conditions) stay fixed; the layer is floored at the
+   scene's thin_floor, as the mesh would.
 4. When the error at the loop's level is within the tolerance, solve the same layer on the next
-   finer level (the confirmation); if that misses, correct with the confirmation level's defect
-   and solve there again. The design is done when a confirmation-level solve meets the
-   tolerance; its error is the design's. Every 3D solve counts as an iteration; past
+   finer level (the confirmation); when it is within LOOP_BAND (10) x the tolerance, solve the
+   corrected layer there; if that misses, correct with the confirmation level's defect and solve
+   there again. The design is done when a confirmation-level solve meets the tolerance; its
+   error is the design's. Every 3D solve counts as an iteration; past
    ``--max-iterations`` the design fails (exit 1) with its history.
 
 A target the reduced model cannot reach (a negative thickness, or suction) is refused before
@@ -27,11 +34,11 @@ any 3D solve (exit 2) with where and why; a correction the reduced inverse canno
 loop with the same kind of message (exit 1).
 
 Output (built beside --out and swapped in whole): design.json (``converged``, ``iterations``,
-``final_error``, the history, the errors at both levels, the reduced model's own error, the
-system, ``p0_Pa``), layer.csv (``x_mm,delta_mm``), scene.toml (``ehd3d run DIR/scene.toml``
-gives the confirmed gap; its run.json has ``gap_difference_target``), gap.png, layer.step and
-layer.stl (the full-width solid in mm, geo.cad), and iterations/ (each solve's scene, layer and
-run.json).
+``final_error``, the history, the errors at both levels, ``reduced_model``: the model, reason,
+expected error, solve keywords and its own error in 3D, the system, ``p0_Pa``), layer.csv
+(``x_mm,delta_mm``), scene.toml (``ehd3d run DIR/scene.toml`` gives the confirmed gap; its
+run.json has ``gap_difference_target``), gap.png, layer.step and layer.stl (the full-width solid
+in mm, geo.cad), and iterations/ (each solve's scene, layer and run.json).
 """
 from __future__ import annotations
 
@@ -66,8 +73,7 @@ class Plan:
     tolerance: float
     max_iterations: int
     fluid_model: str
-    model: str  # the reduced model: "extended" | "winkler"
-    model_note: str
+    reduced: "ReducedModel"  # the reduced model of the fit: the auto choice of ehd_reduced.layer_models
     width_mm: float  # the CAD layer's full width
     memory_limit_gb: float | None
     x: np.ndarray = field(repr=False)  # the reduced grid
@@ -83,11 +89,104 @@ class Plan:
         return np.asarray(self.target(self.x), dtype=float) * np.ones_like(self.x)
 
     @property
+    def outlet_pressure_given(self) -> bool:
+        """True when the scene's device file gives the outlet pressure ([outlet] pressure = a
+        value): the fit then holds it (:data:`FIT_P0` moves only a designed outlet pressure)."""
+        dev = self.scene.case.device
+        return dev is not None and dev.p0 is not None
+
+    @property
+    def model(self) -> str:
+        """The name (ehd_reduced.layer_models.MODELS) of the reduced model the fit solves with."""
+        return self.reduced.model
+
+    @property
+    def model_note(self) -> str:
+        return self.reduced.note
+
+    @property
     def layer_args(self) -> dict:
-        """The extended layer model's settings of the scene: nu, ends, width W/L (inf in 2D), sides."""
-        sc = self.scene
-        return dict(nu=sc.nu, ends=sc.boundary.layer_ends, width=math.inf if sc.dimension == 2 else sc.geometry.width,
-                    sides=sc.boundary.layer_sides or "free")
+        """The layer's settings of the scene: nu, ends, width W/L (inf in 2D), sides (None in 2D)."""
+        lyr = self.reduced.layer
+        return dict(nu=lyr.nu, ends=lyr.ends, width=lyr.width, sides=lyr.sides)
+
+
+#: the model whose finite differences give the fit's Jacobian where the chosen model's own solve is
+#: dear (a fit takes about 10 Jacobians of one solve per control point): the product layer with the
+#: averaged film (16-18 ms a solve) for the span film (60-80 ms) and the 3D layer (0.8 s); on side
+#: rollers, where the product layer does not apply, the plane-strain layer. The residual, and so the
+#: fitted layer, is always the chosen model's.
+JACOBIAN_MODEL = {"product-span": "product", "layer-3d": "product"}
+
+
+@dataclass(frozen=True)
+class ReducedModel:
+    """The reduced model of the design's fit: ``choice``, the ehd_reduced.layer_models Choice for
+    the scene's layer (model, reason, expected error); ``model``, its name; ``keywords``, its
+    ehd_reduced solve keywords (layer_models.solve_keywords; ``layer`` says which solver);
+    ``sensitivity``, the model of the fit's Jacobian where it is another (:data:`JACOBIAN_MODEL`)."""
+
+    layer: Any
+    choice: Any
+    note: str
+    keywords: dict
+    sensitivity: "ReducedModel | None" = None
+
+    @property
+    def model(self) -> str:
+        return self.choice.model
+
+    @property
+    def winkler(self) -> bool:
+        return self.keywords["layer"] == "winkler"
+
+    @property
+    def extended_keywords(self) -> dict:
+        """The keywords of solve_extended / inverse_b_extended (all but ``layer``)."""
+        return {k: v for k, v in self.keywords.items() if k != "layer"}
+
+    def record(self) -> dict:
+        """design.json's ``reduced_model`` entries (besides the times and 3D errors): the model,
+        the reason and expected error of the choice, its solve keywords, the Jacobian's model."""
+        c = self.choice
+        return dict(model=c.model, reason=c.reason, expected_error=c.expected_error, holds=c.holds,
+                    extrapolated=c.extrapolated, cells=None if c.cells is None else list(c.cells),
+                    keywords={k: (list(v) if isinstance(v, tuple) else v) for k, v in self.keywords.items()},
+                    jacobian_model=c.model if self.sensitivity is None else self.sensitivity.model, note=self.note)
+
+
+def reduced_model(nu, ends, width, sides, beta_over_kappa, kappa, gamma, *, source="the scene",
+                  model="auto", jacobian="auto") -> ReducedModel:
+    """The reduced model of a design's fit for the layer (nu, ends, width W/L or inf, sides or
+    None in 2D) of a design Delta_max / x_c = beta_over_kappa thick: the model
+    ehd_reduced.layer_models.choose picks (``model="auto"``; a name is taken as given), with the
+    finite-width models' width rule (layer_models.check_width). ``jacobian``: the model of the
+    fit's Jacobian ("auto": :data:`JACOBIAN_MODEL`; None: the model's own). A layer the rule
+    cannot take (nu = 1/2, a channel too narrow for the finite-width film) raises ValueError
+    naming ``source`` and the reason: there is no fallback to another model."""
+    from ehd_reduced import layer_models as lm
+    try:
+        layer = lm.Layer(nu=nu, ends=ends, width=width, sides=sides, model=model)
+        choice = lm.choose(layer, beta_over_kappa, kappa)
+        if choice.model != "winkler":
+            lm.check_width(layer.width, gamma)
+        keywords = lm.solve_keywords(choice, layer)
+    except ValueError as exc:
+        raise ValueError(f"{source}: the design's reduced model (ehd_reduced.layer_models, model={model!r}) "
+                         f"cannot take this layer: {exc}") from None
+    expected = "not estimated" if choice.expected_error is None else f"{100 * choice.expected_error:.2g} %"
+    note = (f"{choice.model} (ehd_reduced.layer_models, model={model!r}; expected error {expected}): "
+            f"{choice.reason}")
+    jm = JACOBIAN_MODEL.get(choice.model) if jacobian == "auto" else jacobian
+    if jm is not None and layer.layer_class not in lm.MODELS[jm].applies:
+        jm = "plane-strain" if layer.layer_class in lm.MODELS["plane-strain"].applies else None
+    sens = None
+    if jm is not None and jm != choice.model:
+        jc = lm.choose(lm.Layer(nu=nu, ends=ends, width=width, sides=sides, model=jm), beta_over_kappa, kappa)
+        sens = ReducedModel(layer=layer, choice=jc, note=f"the fit's Jacobian: {jm}",
+                            keywords=lm.solve_keywords(jc, layer))
+        note += f"; the fit's Jacobian by finite differences of the {jm} model, its residual the {choice.model}'s"
+    return ReducedModel(layer=layer, choice=choice, note=note, keywords=keywords, sensitivity=sens)
 
 
 def _infeasible(exc, target_text, scene_file) -> ValueError:
@@ -99,15 +198,43 @@ def _infeasible(exc, target_text, scene_file) -> ValueError:
     return ValueError(f"{src}: no layer gives this gap under the flow: {why}{miss}")
 
 
+#: the loop's mesh level of a device file's design (confirmed on the next finer level)
+DEVICE_LEVEL = "medium"
+
+
+def device_tables(device_path) -> dict:
+    """The scene of a device file's design, from the device's own proportions: [case] device (its
+    absolute path: the iterations' scenes sit elsewhere), the 2D slit or the 3D half channel
+    (symmetry), the coarse level's counts of ehd_reduced.device_design.CHECK_CELLS (each level
+    doubles them; the layer's and the fluid's x grading, the end boundary layers, as the paper's
+    scenes), the cell next to the side wall SIDE_WALL_CELL_H x H (z_grading), the loop at
+    :data:`DEVICE_LEVEL`."""
+    from ehd_reduced import device as dv
+    from ehd_reduced.device_design import CHECK_CELLS, SIDE_WALL_CELL_H
+    path = Path(device_path).resolve()
+    dev = dv.load(path)
+    geometry = dict(dimension=2) if dev.slit else dict(dimension=3, symmetry=True)
+    mesh = dict(level=DEVICE_LEVEL, coarse={k: v for k, v in CHECK_CELLS.items() if not (dev.slit and k == "nz")})
+    if not dev.slit:
+        mesh["z_grading"] = float(min(1e6, max(4.0, dev.W / (SIDE_WALL_CELL_H * dev.H) + 1.0)))
+    return dict(case=dict(device=str(path)), geometry=geometry, mesh=mesh)
+
+
+def device_tolerance(scene) -> float:
+    """A device design's default tolerance: 0.5 % of the max target where W >= L (and the slit),
+    where the 3D reference's levels hold it, else 1 % (the appendix's W = L/10 scenes)."""
+    return 0.005 if scene.dimension == 2 or scene.geometry.width >= 1.0 else 0.01
+
+
 def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_model, width_mm, ranks,
                    memory_limit_gb, layer_sides=None) -> Plan:
     import geo
     from geo import resources
     from geo.scene import FLUID_MODELS, LAYER_SIDES, LEVELS, from_dict
     from ehd_reduced.errors import InfeasibleTargetError
-    from ehd_reduced.extended import check_layer_args
 
-    if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and 1e-5 <= tolerance <= 0.5):
+    if tolerance is not None and not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance)
+                                      and 1e-5 <= tolerance <= 0.5):
         raise ValueError(f"--tolerance must lie in [1e-05, 0.5] (max |gap - target| / max target); got {tolerance!r}")
     if not (isinstance(max_iterations, int) and 1 <= max_iterations <= 50):
         raise ValueError(f"--max-iterations must be an integer in [1, 50]; got {max_iterations!r}")
@@ -115,13 +242,26 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
         raise ValueError(f"--fluid-model must be one of {', '.join(FLUID_MODELS)}; got {fluid_model!r}")
     if layer_sides is not None and layer_sides not in LAYER_SIDES:
         raise ValueError(f"--layer-sides must be one of {', '.join(LAYER_SIDES)}; got {layer_sides!r}")
-    base = geo.load(scene_path)  # the file's own errors first, named by file, section and key
+    text = Path(scene_path).read_text(encoding="utf-8")
+    device = "channel" in tomllib.loads(text)  # a device file (ehd_reduced.device), not a scene
+    if device:
+        for opt, val in (("--target", target), ("--layer-sides", layer_sides)):
+            if val is not None:
+                raise ValueError(f"{opt} is a scene's; {scene_path} is a device file, which gives it ([target], "
+                                 "[layer] sides): change it there")
+        tables = device_tables(scene_path)
+        base = from_dict(tables, str(scene_path))
+    else:
+        base = geo.load(scene_path)  # the file's own errors first, named by file, section and key
     if layer_sides is not None and base.dimension != 3:
         raise ValueError(f"--layer-sides is the 3D layer's side faces; {scene_path} is a 2D scene (plane strain)")
     if base.layer is not None:
         raise ValueError(f"{scene_path}: [layer] is given: a design starts from the case and its target; use the "
                          f"scene the layer was designed from, or remove [layer]")
-    tables = tomllib.loads(Path(scene_path).read_text(encoding="utf-8"))
+    if not device:
+        tables = tomllib.loads(text)
+    if tolerance is None:
+        tolerance = device_tolerance(base) if device else DEFAULT_TOLERANCE
     if target is not None:
         tables.setdefault("case", {})["target"] = target
     if fluid_model is not None:
@@ -133,6 +273,8 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
         scene.design()  # the target's reduced design (cached): an infeasible target is named here
     except InfeasibleTargetError as exc:
         raise _infeasible(exc, target, scene_path) from None
+    if scene.target() is None and device:
+        raise ValueError(f"{scene_path}: the device has no [target]: a design needs the channel height it is to give")
     if scene.target() is None:
         raise ValueError(f"{scene_path}: [case] target: case {scene.case.name!r} is a forward case without a target "
                          f"gap; give one with --target FORMULA")
@@ -153,16 +295,11 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
         width_mm = 2e3 * scene.L
     elif not (math.isfinite(width_mm) and width_mm > 0):
         raise ValueError(f"--width-mm (the 2D layer's full width for its CAD files, mm) must be > 0; got {width_mm!r}")
-    width = math.inf if scene.dimension == 2 else scene.geometry.width
-    try:
-        check_layer_args(scene.nu, scene.boundary.layer_ends, width, scene.boundary.layer_sides or "free")
-        model, note = "extended", ("ehd_reduced.extended: the layer's plane-strain elasticity with its "
-                                   f"{scene.boundary.layer_ends} ends"
-                                   + ("" if scene.dimension == 2 else
-                                      f" and its cross-section (W/L = {width:g}, {scene.boundary.layer_sides} sides)")
-                                   + f", nu = {scene.nu:g}")
-    except ValueError as exc:
-        model, note = "winkler", f"the paper's Winkler layer (the extended one does not apply: {exc})"
+    d = scene.system.dimensionless()
+    reduced = reduced_model(scene.nu, scene.boundary.layer_ends,
+                            math.inf if scene.dimension == 2 else scene.geometry.width,
+                            None if scene.dimension == 2 else (scene.boundary.layer_sides or "free"),
+                            scene.beta / scene.kappa, scene.kappa, d.gamma, source=str(scene_path))
     from geo.mesh import x_nodes
     controls = {}
     for lv in (level, confirm):  # the base scene's nodes of each level (a designed layer's mesh grades alike)
@@ -171,7 +308,7 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
         controls[lv] = xc
     return Plan(scene=scene, tables=tables, scene_file=str(scene_path), target=scene.target(),
                 target_text=target, loop_level=level, confirm_level=confirm, tolerance=float(tolerance),
-                max_iterations=max_iterations, fluid_model=scene.fluid.model, model=model, model_note=note,
+                max_iterations=max_iterations, fluid_model=scene.fluid.model, reduced=reduced,
                 width_mm=float(width_mm), memory_limit_gb=memory_limit_gb,
                 x=np.linspace(-1.0 / scene.kappa, 1.0 / scene.kappa, 1001), controls=controls)
 
@@ -188,26 +325,31 @@ class Layer:
     note: str = ""
 
 
-def _forward(plan: Plan, thick: np.ndarray, p0_bar: float):
+def _forward(plan: Plan, thick: np.ndarray, p0_bar: float, reduced: "ReducedModel | None" = None):
     """The reduced model's forward solve of the layer Delta / L = ``thick`` (on the grid) at the
-    outlet pressure p0_bar: an ehd_reduced ForwardResult."""
+    outlet pressure p0_bar: an ehd_reduced ForwardResult (the plan's model: ehd_reduced.solve for
+    Winkler, else solve_extended with the model's keywords)."""
     import ehd_reduced as er
     from ehd_reduced.extended import solve_extended
     sc = plan.scene
     d = sc.system.dimensionless()
     b = float(thick.max())
     kw = dict(gamma=d.gamma, kappa=d.kappa, phi0=d.phi0 / d.beta * b, p0_bar=p0_bar, x=plan.x)
-    if plan.model == "extended":
-        return solve_extended(thick / b, sc.design().b_over_H_at, beta=b, estimate=False, **plan.layer_args, **kw)
-    return er.solve(thick / b, sc.design().b_over_H_at, **kw)
+    reduced = plan.reduced if reduced is None else reduced
+    if reduced.winkler:
+        return er.solve(thick / b, sc.design().b_over_H_at, **kw)
+    return solve_extended(thick / b, sc.design().b_over_H_at, beta=b, estimate=False,
+                          **reduced.extended_keywords, **kw)
 
 
 def _start(plan: Plan) -> Layer:
     """The reduced model's layer for the target: the paper's inverse B (smooth; its outlet
-    pressure is the design's), for a finite width divided by the cross-section's midplane
-    deflection factor (ehd_reduced.extended's narrow-section start), refined by :func:`_fit`.
-    The extended inverse's own thickness corrections are not used: they make end features
-    finer than the 3D mesh holds. An infeasible target raises here, before any 3D solve."""
+    pressure the fit's start), for a finite width divided by the cross-section's midplane
+    deflection factor (ehd_reduced.extended's narrow-section start), refined by :func:`_fit`
+    (layer and outlet pressure) with the plan's model. The extended inverse's own thickness
+    corrections are not used: they make end features finer than the 3D mesh holds. An infeasible
+    target raises here, before any 3D solve; so does a model that fails (RuntimeError,
+    ValueError: named, no other model tried)."""
     import ehd_reduced as er
     from ehd_reduced.errors import InfeasibleTargetError
     from ehd_reduced.extended import inverse_b_extended
@@ -215,16 +357,22 @@ def _start(plan: Plan) -> Layer:
     d = sc.system.dimensionless()
     common = dict(gamma=d.gamma, kappa=d.kappa, phi0=d.phi0, beta=d.beta, x=plan.x)
     try:
-        if plan.model == "extended":
-            des = inverse_b_extended(plan.target, sc.design().b_over_H_at, max_iter=1, accept=("miss",),
-                                     **plan.layer_args, **common)
-        else:
-            des = er.inverse_b(plan.target, sc.design().b_over_H_at, **common)
-    except InfeasibleTargetError as exc:
-        raise _infeasible(exc, plan.target_text, plan.scene_file) from None
-    thick = _floored(plan, des.beta * np.asarray(des.xi, dtype=float))
-    layer = Layer(thick=thick, p0_bar=float(des.p0_bar), reduced_gap=np.asarray(des.gap, dtype=float))
-    return _fit(plan, plan.target_x, layer)
+        try:
+            if plan.reduced.winkler:
+                des = er.inverse_b(plan.target, sc.design().b_over_H_at, **common)
+            else:
+                des = inverse_b_extended(plan.target, sc.design().b_over_H_at, max_iter=1, accept=("miss",),
+                                         **plan.reduced.extended_keywords, **common)
+        except InfeasibleTargetError as exc:
+            raise _infeasible(exc, plan.target_text, plan.scene_file) from None
+        thick = _floored(plan, des.beta * np.asarray(des.xi, dtype=float))
+        layer = Layer(thick=thick, p0_bar=float(des.p0_bar), reduced_gap=np.asarray(des.gap, dtype=float))
+        return _fit(plan, plan.target_x, layer)
+    except (ValueError, RuntimeError) as exc:
+        if str(exc).startswith(("--target", plan.scene_file)):
+            raise
+        raise (ValueError if isinstance(exc, ValueError) else RuntimeError)(
+            f"the reduced model {plan.model} failed on the design's start ({type(exc).__name__}): {exc}") from None
 
 
 def _floored(plan: Plan, thick: np.ndarray) -> np.ndarray:
@@ -234,18 +382,29 @@ def _floored(plan: Plan, thick: np.ndarray) -> np.ndarray:
 
 #: the fit's smoothness weight and its largest factor (e^4)
 SMOOTHING, MAX_LOG_FACTOR = 1e-3, 4.0
+#: the fit also moves the outlet pressure (one parameter more: its log factor, at most +-P0_LOG_FACTOR),
+#: which is the design's (inverse B's p0 is a design variable, written to scene.toml and design.json's
+#: p0_Pa) unless a device file gives it (Plan.outlet_pressure_given: then it is held).
+#: A nearly incompressible layer barely deflects at a roller end, whatever its thickness there: the
+#: target's gap at the outlet end is met by the outlet pressure, not by a lip (fig3b-table2-wL: with
+#: the pressure held, the fine level's corrections stalled at 0.55 % at x = L over 5 solves; with
+#: it, one correction went from 0.9 % to 0.21 %)
+FIT_P0 = True
+P0_LOG_FACTOR = 1.0
 
 
 def _fit(plan: Plan, target: np.ndarray, base: Layer, level: str | None = None) -> Layer:
-    """The layer base x exp(s(x)), s a PCHIP through values at the x nodes of ``level`` (default
+    """The layer base x exp(s(x)) and outlet pressure base's x exp(q) (:data:`FIT_P0`; q within
+    +-:data:`P0_LOG_FACTOR`), s a PCHIP through values at the x nodes of ``level`` (default
     the loop's; the level whose 3D defect is being corrected: the correction has the resolution
     of the mesh that judges it: a finer feature that mesh could not hold, the reduced model
     would trust; and on the confirmation level it can hold the finer level's features, such as
     the lip at a roller end of a nearly incompressible layer), whose reduced-model gap
     is nearest ``target`` (samples on the grid) in least squares (scipy.optimize.least_squares,
-    trust-region reflective, finite-difference Jacobian; a small penalty on the second
-    differences of s keeps the correction smooth), at base's outlet pressure. The reduced
-    model's own miss of ``target`` is in ``note`` (the 3D loop judges the layer)."""
+    trust-region reflective, finite-difference Jacobian, of plan.reduced.sensitivity where the
+    chosen model is dear to solve; a small penalty on the second differences of s keeps the
+    correction smooth). The reduced model's own miss of ``target`` is in ``note`` (the 3D loop
+    judges the layer)."""
     from scipy.interpolate import PchipInterpolator
     from scipy.optimize import least_squares
 
@@ -255,31 +414,64 @@ def _fit(plan: Plan, target: np.ndarray, base: Layer, level: str | None = None) 
     scale = float(np.abs(target).max())
     cache = {}
 
+    n = xc.size
+    fit_p0 = FIT_P0 and base.p0_bar > 0 and not plan.outlet_pressure_given  # the outlet pressure's log factor is the last parameter
+
     def layer(c):
-        return _floored(plan, base.thick * np.exp(PchipInterpolator(xc, c)(x)))
+        return _floored(plan, base.thick * np.exp(PchipInterpolator(xc, c[:n])(x)))
+
+    def p0(c):
+        return base.p0_bar * math.exp(c[n]) if fit_p0 else base.p0_bar
+
+    smooth = SMOOTHING * np.diff(np.eye(n), 2, axis=0)
+    if fit_p0:
+        smooth = np.hstack([smooth, np.zeros((n - 2, 1))])
+
+    def gap_residual(c, reduced=None):
+        try:
+            return (_forward(plan, layer(c), p0(c), reduced).gap - target) / scale
+        except (ChannelClosedError, ConvergenceError):  # a trial that closes the channel: far off
+            return np.full_like(x, 1.0)
 
     def residual(c):
         key = c.tobytes()
         if key not in cache:
-            try:
-                cache.clear()
-                cache[key] = (_forward(plan, layer(c), base.p0_bar).gap - target) / scale
-            except (ChannelClosedError, ConvergenceError):  # a trial that closes the channel: far off
-                cache[key] = np.full_like(x, 1.0)
-        return np.concatenate([cache[key], SMOOTHING * np.diff(c, 2)])
+            cache.clear()
+            cache[key] = gap_residual(c)
+        r = cache[key]
+        return np.concatenate([r, smooth @ c])
 
-    c0 = np.zeros(xc.size)
+    jac = "2-point"
+    sens = plan.reduced.sensitivity
+    if sens is not None:  # forward differences of the cheaper model, steps as least_squares' own
+        def jac(c):
+            r = gap_residual(c, sens)
+            cols = []
+            for j in range(c.size):
+                h = 1e-3 * max(1.0, abs(c[j]))
+                h = h if c[j] + h <= hi[j] else -h
+                cj = c.copy()
+                cj[j] += h
+                cols.append((gap_residual(cj, sens) - r) / h)
+            J = np.stack(cols, axis=1)
+            return np.vstack([J, smooth])
+
+    c0 = np.zeros(n + fit_p0)
+    hi = np.r_[np.full(n, MAX_LOG_FACTOR), [P0_LOG_FACTOR] * fit_p0]
     r0 = float(np.abs(residual(c0)[: x.size]).max())
-    res = least_squares(residual, c0, method="trf", diff_step=1e-3, bounds=(-MAX_LOG_FACTOR, MAX_LOG_FACTOR),
-                        xtol=1e-8, ftol=1e-8, gtol=1e-8, max_nfev=60)
+    res = least_squares(residual, c0, jac=jac, method="trf", diff_step=1e-3, bounds=(-hi, hi), xtol=1e-8, ftol=1e-8,
+                        gtol=1e-8, max_nfev=60)
     c = res.x if float(np.abs(res.fun[: x.size]).max()) < r0 else c0
     thick = layer(c)
-    f = _forward(plan, thick, base.p0_bar)
+    f = _forward(plan, thick, p0(c))
     miss = float(np.abs(f.gap - target).max()) / scale
     i = int(np.argmax(np.abs(f.gap - target)))
-    note = (f"reduced-model fit: max |gap - target| = {miss:.2g} x max target at x = {x[i]:.3g} (from {r0:.2g}; "
-            f"{res.nfev} evaluations, largest factor {math.exp(float(np.abs(c).max())):.3g})")
-    return Layer(thick=thick, p0_bar=base.p0_bar, reduced_gap=np.asarray(f.gap, dtype=float),
+    at_nodes = float(np.abs(np.interp(xc, x, f.gap - target)).max()) / scale
+    note = (f"reduced-model fit: max |gap - target| = {miss:.2g} x max target at x = {x[i]:.3g}, {at_nodes:.2g} at "
+            f"the {level or plan.loop_level} level's nodes (from {r0:.2g}; "
+            f"{res.nfev} evaluations, largest factor {math.exp(float(np.abs(c[:n]).max())):.3g}"
+            + (f", outlet pressure x {math.exp(c[n]):.4g}" if fit_p0 else "") + ")")
+    return Layer(thick=thick, p0_bar=p0(c), reduced_gap=np.asarray(f.gap, dtype=float),
                  note=(base.note + "; " if base.note else "") + note)
 
 
@@ -322,10 +514,16 @@ def _read_gap(path: Path):
 
 
 # ------------------------------------------------------------------ the loop
-def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TOLERANCE,
+def design(scene_path, out_dir, *, target=None, level=None, tolerance=None,
            max_iterations=DEFAULT_MAX_ITERATIONS, fluid_model=None, width_mm=None, memory_limit_gb=None,
-           layer_sides=None, comm=None) -> dict:
-    """Design a layer (module docstring); returns the design.json dictionary on every rank."""
+           layer_sides=None, check=False, comm=None) -> dict:
+    """Design a layer (module docstring); returns the design.json dictionary on every rank.
+    ``scene_path`` is a scene file or a device file (:func:`device_tables`); ``tolerance`` None
+    is :data:`DEFAULT_TOLERANCE` for a scene and :func:`device_tolerance` for a device.
+    ``check``: one 3D solve of the reduced model's layer on the loop's level, no correction;
+    design.json's ``check`` compares its error with the bound the reduced model states
+    (layer_models' expected error plus the map's own reference error), and the design counts
+    as converged when the 3D error is within that bound."""
     from mpi4py import MPI
 
     from geo.parallel import RunError, agreed, on_root, output_dir
@@ -341,12 +539,13 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
     # after the reduced model's fit; a start that fails (an infeasible target, exit 2) leaves
     # the directory as it was (the build directory beside it is removed)
     with output_dir(comm, out_dir, "ehd3d design", code=2) as out:
+        log(f"ehd3d design: {Path(plan.scene_file).name}: reduced model {plan.model_note}")
         t0 = time.perf_counter()
         layer = on_root(comm, _start, plan, code=2, catch=(ValueError, RuntimeError))
         t_reduced = time.perf_counter() - t0
         T = plan.target_x
-        log(f"ehd3d design: {Path(plan.scene_file).name}: reduced model {plan.model} ({t_reduced:.2f} s); loop at "
-            f"{plan.loop_level}, confirmation at {plan.confirm_level}, tolerance {plan.tolerance:g}")
+        log(f"ehd3d design: reduced fit {t_reduced:.2f} s ({layer.note}); loop at {plan.loop_level}, confirmation "
+            f"at {plan.confirm_level}, tolerance {plan.tolerance:g}")
         tmp = Path(out.tmp)
         history, states = [], []
         lvl, omega, error, first = plan.loop_level, 1.0, None, {}
@@ -390,6 +589,15 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
                                 rss_after_mb=rss_mb,
                                 run=str(Path("iterations") / where.name / "run")))
             log(f"ehd3d design: iteration {k}: max |gap - target| / max target = {err:.3g} ({lvl})")
+            if check:
+                bound = plan.reduced.choice.bound
+                if bound is None or not err <= bound:
+                    error = (f"--check: the reduced design misses the target by {err:.3g} x max target in 3D "
+                             f"({lvl} level), " + ("and the reduced model states no bound" if bound is None else
+                                                   f"more than its model's stated bound {bound:.3g} (expected "
+                                                   f"{plan.reduced.choice.expected_error:.3g})")
+                             + ": design without --check to correct it against the 3D reference")
+                break
             if err <= plan.tolerance:
                 if lvl == plan.confirm_level:
                     break
@@ -410,6 +618,8 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
             except RunError as exc:  # on every rank: the reduced inverse refused the corrected target
                 error = f"iteration {k}: the reduced model cannot make the corrected layer: {exc}"
                 break
+            if lvl == plan.loop_level and err <= LOOP_BAND * plan.tolerance:
+                lvl = plan.confirm_level  # near enough: the corrected layer is solved on the confirmation level
 
         converged = error is None
         final = states[-1] if states else None
@@ -418,12 +628,17 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
                       tolerance=plan.tolerance, loop_level=plan.loop_level, confirm_level=plan.confirm_level,
                       errors_by_level={lv: min((s["err"] for s in states if s["level"] == lv), default=None)
                                        for lv in (plan.loop_level, plan.confirm_level)},
-                      reduced_model=dict(model=plan.model, note=plan.model_note, design_time_s=t_reduced,
+                      reduced_model=dict(plan.reduced.record(), design_time_s=t_reduced,
                                          error_3d={lv: s["err"] for lv, s in first.items()}),
-                      history=history, scene_file=plan.scene_file, case=plan.scene.case.name,
+                      history=history, scene_file=plan.scene_file, case=plan.scene.case.name, mode=(
+                          "check" if check else "design"),
                       git_commit=_git_commit(), ranks=comm.size,
                       target=plan.target_text or getattr(plan.target, "text", None) or f"the {plan.scene.case.name} "
                       "case's target", fluid_model=plan.fluid_model, system=_system_record(plan.scene))
+        if check and states:
+            c = plan.reduced.choice
+            record["check"] = dict(level=states[0]["level"], error_3d=states[0]["err"], expected_error=c.expected_error,
+                                   bound=c.bound, within_bound=converged)
         if converged:
             _, d_mm, p0 = _profile(plan, final["layer"])
             record.update(p0_Pa=p0, beta=float(final["layer"].thick.max()), max_thickness_mm=float(d_mm.max()),
@@ -434,7 +649,10 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
         on_root(comm, _write_record, tmp / "design.json", record)
         if converged or not out.previous:
             out.commit()
-        if converged:
+        if converged and check:
+            log(f"ehd3d design --check: the reduced design's 3D error {final['err']:.3g} ({final['level']} level) is "
+                f"within its model's stated bound {plan.reduced.choice.bound:.3g}; wrote {out.target}")
+        elif converged:
             log(f"ehd3d design: met {plan.tolerance:g} on the {plan.confirm_level} level (error "
                 f"{record['final_error']:.3g}) in {len(history)} iterations, {record['wall_time_s']:.0f} s; wrote "
                 f"{out.target}")
@@ -447,6 +665,10 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=DEFAULT_TO
 
 #: the earlier solves of a level that the manifold mapping uses
 MAPPING_HISTORY = 4
+#: a loop-level error within LOOP_BAND x the tolerance: the corrected layer is solved on the
+#: confirmation level (the levels differ by about the tolerance at a roller end, so a layer
+#: polished on the loop level misses there anyway, and solving it on both levels is one solve more)
+LOOP_BAND = 10.0
 
 
 def _mapped(defect: np.ndarray, base: dict, others: list) -> np.ndarray:
@@ -560,13 +782,18 @@ def _gap_png(path: Path, plan: Plan, final: dict, start: dict | None, T: np.ndar
 def build_parser() -> argparse.ArgumentParser:
     from geo.scene import FLUID_MODELS, LAYER_SIDES, LEVELS
     ap = cmdline.ArgumentParser(prog="python -m ehd3d design", description=__doc__.split("\n\n")[0])
-    ap.add_argument("scene", help="scene TOML file (its case and target; no [layer])")
+    ap.add_argument("scene", help="scene TOML file (its case and target; no [layer]) or a device file "
+                                  "(ehd_reduced.device: [channel], [layer], [fluid], [target])")
+    ap.add_argument("--check", action="store_true",
+                    help="one 3D solve of the reduced design on the loop's level, against the error its model "
+                         "states (exit 1 beyond it); no correction")
     ap.add_argument("--out", required=True, help="output directory (new, empty, or an earlier output of ehd3d)")
     ap.add_argument("--target", metavar="FORMULA", help="target gap(x), x in [-1/kappa, 1/kappa] (default: the case's)")
     ap.add_argument("--level", choices=LEVELS[:-1], help="the loop's mesh level (default: the scene's); the design "
                                                         "is confirmed on the next finer one")
-    ap.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
-                    help="max |gap - target| / max target to meet, in [1e-5, 0.5] (default %(default)s)")
+    ap.add_argument("--tolerance", type=float,
+                    help="max |gap - target| / max target to meet, in [1e-5, 0.5] (default: 0.005 for a scene; "
+                         "for a device 0.005 where W >= L or the slit, else 0.01)")
     ap.add_argument("--max-iterations", type=int, default=DEFAULT_MAX_ITERATIONS,
                     help="3D solves at most, both levels together, in [1, 50] (default %(default)s)")
     ap.add_argument("--fluid-model", choices=FLUID_MODELS, help="override the scene's [fluid] model")
@@ -585,6 +812,6 @@ def main(argv=None) -> int:
     def go():
         rec = design(args.scene, args.out, target=args.target, level=args.level, tolerance=args.tolerance,
                      max_iterations=args.max_iterations, fluid_model=args.fluid_model, width_mm=args.width_mm,
-                     memory_limit_gb=args.memory_limit, layer_sides=args.layer_sides)
+                     memory_limit_gb=args.memory_limit, layer_sides=args.layer_sides, check=args.check)
         return 0 if rec["converged"] else 1
     return guarded(go, prog="ehd3d design")

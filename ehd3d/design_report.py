@@ -94,12 +94,13 @@ def main(argv=None) -> int:
     for name, *_ in scenes:
         f = out / name / "design.json"
         if not f.is_file():
-            rows.append(f"| {name} | – | – | – | – | – | no design.json (the run was refused: see its output) |")
+            rows.append(f"| {name} | – | – | – | – | – | – | no design.json (the run was refused: see its output) |")
             ok = False
             continue
         d = json.loads(f.read_text())
         ok &= bool(d["converged"])
         red = d["reduced_model"]["error_3d"].get(d["loop_level"])
+        model = d["reduced_model"].get("model", "–")
         t = d.get("wall_time_s", float("nan"))
         if d["converged"]:
             designed = f"{100 * d['final_error']:.2f} % ({d['confirm_level']})"
@@ -108,19 +109,22 @@ def main(argv=None) -> int:
             last = [e for e in done if e[1] == done[-1][1]] if done else []
             designed = "missed" + (f": best {100 * min(last)[0]:.2f} % ({last[0][1]})" if last else "")
         why = "" if d["converged"] else re.split(r";? \(?errors: ", d.get("error") or "")[0]
-        rows.append(f"| {name} | {d['tolerance']:g} | "
+        rows.append(f"| {name} | {d['tolerance']:g} | {model} | "
                     + (f"{100 * red:.2f} % ({d['loop_level']})" if red is not None else "–")
                     + f" | {designed} | {d['iterations']} | {t / 60:.1f} | {why} |")
     text = ("# Designs against the 3D reference (`python3 -m ehd3d design`)\n\n"
             f"Written by `python3 -m ehd3d design-report` ({args.ranks} MPI ranks; the loop on the "
             f"{args.level + ' level' if args.level else 'fine level in 2D and the medium level in 3D'}, the "
             "confirmation on the next finer level). Error = max |midplane gap - target| / max target over the "
-            "interface nodes. *Reduced model in 3D*: the reduced model's layer (the extended layer model's fit of the "
-            "target) solved by ehd3d on the loop level (iteration 0); *designed*: the design's error on the "
+            "interface nodes. *Reduced model*: the model of the design's fit, the one ehd_reduced.layer_models' auto "
+            "rule picks for the scene's layer (design.json's reduced_model: its reason and expected error; \"extended\" "
+            "in a design made before the rule); *reduced model in 3D*: that model's fit of the target solved by "
+            "ehd3d on the loop level (iteration 0); *designed*: the design's error on the "
             "confirmation level. Time: the whole design (every 3D solve, the reduced fits, the CAD files), minutes "
             "on this machine.\n\n"
-            "| scene | tolerance | reduced model in 3D | designed | iterations | time (min) | why it failed |\n"
-            "|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
+            "| scene | tolerance | reduced model | reduced model in 3D | designed | iterations | time (min) | "
+            "why it failed |\n"
+            "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
     (out / "report.md").write_text(text)
     print(f"design-report: wrote {out / 'report.md'}")
     return 0 if ok else 1

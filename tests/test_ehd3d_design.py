@@ -56,7 +56,10 @@ def test_the_design_meets_its_tolerance_on_the_confirmation_level(designed):
                 "p0_Pa", "cad"):
         assert key in saved
     assert saved["system"]["E_Pa"] == 9.5e3 and saved["system"]["nu"] == 0.46
-    assert saved["reduced_model"]["model"] == "extended"
+    # the reduced model is the one ehd_reduced.layer_models picks for the layer (nu 0.46, the slit):
+    # the paper's Winkler layer, by the rule, not by a fallback
+    assert saved["reduced_model"]["model"] == "winkler" and saved["reduced_model"]["expected_error"] < 0.01
+    assert saved["reduced_model"]["reason"].startswith("winkler: the cheapest model expected within 1 %")
     names = {p.name for p in out.iterdir()}
     assert {"design.json", "layer.csv", "scene.toml", "gap.png", "layer.step", "layer.stl", "iterations"} <= names
 
@@ -171,21 +174,28 @@ def test_the_iteration_limit_ends_the_loop_with_a_record(tmp_path):
 
 
 def test_a_correction_step_cuts_the_3d_error():
-    """fig3b Table II in 2D: the reduced model's layer misses by 1.5 % on the coarse level (the
-    roller end at the outlet); one space-mapping correction at least halves that, and the design
-    meets 1 % on the medium level, judged here from its gap against the closed-form target."""
+    """fig3b Table II in 2D: the reduced model's layer misses by about 1.5 % on the coarse level
+    (the roller end at the outlet). Within LOOP_BAND x the tolerance (1 %) the corrected layer is
+    solved on the confirmation level at once and meets 1 % there (judged here from its gap
+    against the closed-form target): two solves. With a tolerance of 0.1 % the error is beyond
+    the band: the correction stays on the coarse level and at least halves the error there."""
     import tempfile
 
-    from ehd3d.design import design
+    from ehd3d.design import LOOP_BAND, design
+    scene = ROOT / "scenes" / "fig3b-table2-2d.toml"
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "d"
-        rec = design(ROOT / "scenes" / "fig3b-table2-2d.toml", out, level="coarse", tolerance=0.01)
+        rec = design(scene, out, level="coarse", tolerance=0.01)
         h = rec["history"]
-        assert h[0]["level"] == "coarse" and h[0]["error"] > 0.01
-        assert h[1]["level"] == "coarse" and h[1]["error"] < 0.5 * h[0]["error"]
-        assert rec["converged"] and h[-1]["level"] == "medium"
+        assert h[0]["level"] == "coarse" and 0.01 < h[0]["error"] <= LOOP_BAND * 0.01
+        assert rec["converged"] and len(h) == 2 and h[1]["level"] == "medium"
         x, g = _gap_csv(out / h[-1]["run"] / "gap_midplane.csv")
         assert np.abs(g - fig3b_target(x)).max() / fig3b_target(x).max() <= 0.01
+        assert h[1]["p0_Pa"] != h[0]["p0_Pa"]  # the fit moves the outlet pressure with the layer
+        rec = design(scene, Path(tmp) / "e", level="coarse", tolerance=0.001, max_iterations=2)
+        h = rec["history"]
+        assert h[0]["error"] > LOOP_BAND * 0.001 and not rec["converged"]
+        assert h[1]["level"] == "coarse" and h[1]["error"] < 0.5 * h[0]["error"]
 
 
 @pytest.mark.parametrize("seed", range(5))
