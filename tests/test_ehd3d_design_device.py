@@ -101,3 +101,25 @@ def test_check_solves_the_reduced_design_once_against_its_stated_bound(tmp_path)
     assert c["bound"] is not None and math.isfinite(c["bound"])
     assert (p.returncode == 0) == (c["error_3d"] <= c["bound"]) == c["within_bound"]
     assert c["error_3d"] < 0.05  # the reduced design of the paper's slit is near the target in 3D
+
+
+def test_the_fit_holds_an_outlet_pressure_the_device_gives(tmp_path):
+    """[outlet] pressure = a value: the design's fit moves the layer only (p0 as given, to the
+    last bit); "auto": the fit may move it (a design variable, written to scene.toml)."""
+    from ehd3d.design import _correct, _start
+    text = SLIT.read_text(encoding="utf-8").replace('pressure = "auto"', 'pressure = "30 Pa"')
+    text = text.replace('outlet_thickness = "1 mm"', "")
+    dev = tmp_path / "given-p0.toml"
+    dev.write_text(text, encoding="utf-8")
+    plan = _plan(dev, level="coarse")
+    assert plan.outlet_pressure_given
+    layer = _start(plan)
+    assert layer.p0_bar * plan.scene.system.pressure_scale == pytest.approx(30.0, rel=1e-12)
+    # a correction towards a gap 3 % above the layer's own near the outlet: the layer moves, p0 stays
+    lift = 1.0 + 0.03 * (plan.x > 0)
+    nxt = _correct(plan, layer.reduced_gap * lift, layer, "coarse")
+    assert nxt.p0_bar == layer.p0_bar and not np.array_equal(nxt.thick, layer.thick)
+    auto = _plan(SLIT, level="coarse")
+    assert not auto.outlet_pressure_given
+    a0 = _start(auto)
+    assert _correct(auto, a0.reduced_gap * lift, a0, "coarse").p0_bar != a0.p0_bar  # auto: a design variable
