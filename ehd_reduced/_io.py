@@ -6,6 +6,9 @@ that looks complete; :func:`write_text`, :func:`write_json` and
 :func:`save_figure` write text, JSON (ending in a newline, :func:`json_text`)
 and PNG figures through it. :func:`jsonable` turns numpy values and NaN into
 what JSON holds; :func:`git_commit` is the checkout's commit for the records.
+:func:`read_points` is the one reader of a two-column CSV of points (a layer
+profile, a device's target, slip or layer): header, numbers, finite values, x
+strictly increasing, the value's sign, each failure named by file and line.
 
 Directories: :class:`OutputDir` builds a whole output directory beside its
 target and swaps it in only when it is complete, so the target is always
@@ -58,6 +61,49 @@ MARKER = ".ehd-output"
 
 class OutputError(ValueError):
     """An output path that cannot be used; the message names the path and why."""
+
+
+def read_points(path, where: str, *, value: str = "value", zero_ok: bool = False, min_points: int = 2,
+                error=ValueError, check_header=None):
+    """The header and points of a two-column CSV ``x,value``: ``(header, rows)`` with header the
+    first line's two stripped names and rows a list of ``(line number, x, value)``, floats.
+    Blank lines and lines starting with ``#`` are skipped. Checked, raising ``error`` with
+    ``where`` (the file as the caller names it) and the line: the file can be read; it has a
+    header of two names; every other line holds two numbers, finite; x increases strictly;
+    ``value`` (its name in the messages) is > 0 (>= 0 with ``zero_ok``); at least
+    ``min_points`` rows. ``check_header`` (the header's list of names -> anything; it raises on a
+    wrong header) runs before the rows are read, and its value is returned in place of the header.
+    The caller checks the header's names and units and the range of x."""
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{where}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+    numbered = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not numbered:
+        raise error(f"{where}: empty; expected a header of two columns and points")
+    header = [c.strip() for c in numbered[0][1].split(",")]
+    checked = header if check_header is None else check_header(header)
+    if len(header) != 2 or not all(header):
+        raise error(f"{where}: line {numbered[0][0]}: expected a header of two column names; got {numbered[0][1]!r}")
+    rows = []
+    for n, ln in numbered[1:]:
+        cells = ln.split(",")
+        try:
+            if len(cells) != 2:
+                raise ValueError
+            a, b = float(cells[0]), float(cells[1])
+        except ValueError:
+            raise error(f"{where}: line {n}: expected two numbers {','.join(header)}; got {ln!r}") from None
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise error(f"{where}: line {n}: not finite: {ln!r}")
+        if rows and a <= rows[-1][1]:
+            raise error(f"{where}: line {n}: x must increase strictly; {cells[0].strip()} follows {rows[-1][1]!r}")
+        if b < 0 or (b == 0 and not zero_ok):
+            raise error(f"{where}: line {n}: {value} must be {'>= 0' if zero_ok else '> 0'}; got {ln!r}")
+        rows.append((n, a, b))
+    if len(rows) < min_points:
+        raise error(f"{where}: needs at least {min_points} points; got {len(rows)}")
+    return checked, rows
 
 
 @contextmanager

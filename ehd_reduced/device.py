@@ -1078,37 +1078,12 @@ class _Reader:
         if not path.is_absolute():
             path = (Path.cwd() if (self.section, name) in self.overridden else self.base_dir) / path
         where = f"{self.where(name)} = {raw!r}: {path}"
-        try:
-            lines = path.read_text(encoding="utf-8").splitlines()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise DeviceError(f"{where}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
-        rows = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
-        if not rows:
-            raise DeviceError(f"{where}: empty; expected the header {','.join(key.columns)} and points")
-        header = [c.strip() for c in rows[0][1].split(",")]
-        factors = self._columns(where, key, header, value_dim)
-        xs, vs = [], []
-        for n, ln in rows[1:]:
-            cells = ln.split(",")
-            try:
-                if len(cells) != 2:
-                    raise ValueError
-                a, b = float(cells[0]), float(cells[1])
-            except ValueError:
-                raise DeviceError(f"{where}: line {n}: expected two numbers {','.join(header)}; got {ln!r}") from None
-            a, b = a * factors[0], b * factors[1]
-            if not (math.isfinite(a) and math.isfinite(b)):
-                raise DeviceError(f"{where}: line {n}: not finite: {ln!r}")
-            if xs and a <= xs[-1]:
-                raise DeviceError(f"{where}: line {n}: x must increase strictly; {ln.split(',')[0].strip()} "
-                                  f"follows {rows[len(xs)][1].split(',')[0].strip()}")
-            if b < 0 or (b == 0 and name != "slip_csv"):
-                raise DeviceError(f"{where}: line {n}: {header[1].rsplit('_', 1)[0]} must be "
-                                  f"{'>= 0' if name == 'slip_csv' else '> 0'}; got {ln!r}")
-            xs.append(a)
-            vs.append(b)
-        if len(xs) < 2:
-            raise DeviceError(f"{where}: needs at least 2 points; got {len(xs)}")
+        from ._io import read_points
+        factors, rows = read_points(path, where, value=key.columns[1].rsplit("_", 1)[0],
+                                    zero_ok=name == "slip_csv", error=DeviceError,
+                                    check_header=lambda h: self._columns(where, key, h, value_dim))
+        xs = [a * factors[0] for _, a, _ in rows]
+        vs = [b * factors[1] for _, _, b in rows]
         tol = 1e-6 * length_m
         if xs[0] > tol or xs[-1] < length_m - tol:
             raise DeviceError(f"{where}: x must cover the channel from the inlet, 0, to the outlet, "

@@ -213,27 +213,15 @@ def design(dev: Device, *, accept=(), tol=None, layer_model="auto") -> DeviceRes
 
 def read_layer_csv(path):
     """(x_m from the inlet, thickness_m) of a layer CSV with columns x_mm, thickness_mm (the
-    design's layer.csv), checked: numbers, x strictly increasing, thickness > 0."""
-    import csv
-    path = Path(path)
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
-    if not rows or [c.strip() for c in rows[0][:2]] != ["x_mm", "thickness_mm"]:
-        raise ValueError(f"{path}: a layer CSV's first line must be 'x_mm,thickness_mm'; got "
-                         f"{','.join(rows[0]) if rows else 'an empty file'!r}")
-    try:
-        data = np.array([[float(c) for c in r[:2]] for r in rows[1:] if r], dtype=float)
-    except ValueError as exc:
-        raise ValueError(f"{path}: every row must be two numbers x_mm,thickness_mm ({exc})") from None
-    if data.ndim != 2 or data.shape[0] < 2:
-        raise ValueError(f"{path}: needs at least two rows of x_mm,thickness_mm")
-    x, t = data[:, 0] * 1e-3, data[:, 1] * 1e-3
-    if not (np.all(np.isfinite(data)) and np.all(np.diff(x) > 0)):
-        raise ValueError(f"{path}: x_mm must be finite and strictly increasing")
-    if not np.all(t > 0):
-        i = int(np.argmin(t))
-        raise ValueError(f"{path}: thickness_mm must be > 0; got {1e3 * t[i]:g} at x = {1e3 * x[i]:g} mm")
-    return x, t
+    design's layer.csv), checked (ehd_reduced._io.read_points): numbers, x strictly increasing,
+    thickness > 0."""
+    from ._io import read_points
+
+    def header(h):
+        if h != ["x_mm", "thickness_mm"]:
+            raise ValueError(f"{path}: a layer CSV's first line must be 'x_mm,thickness_mm'; got {','.join(h)!r}")
+    _, rows = read_points(path, str(path), value="thickness_mm", check_header=header)
+    return 1e-3 * np.array([a for _, a, _ in rows]), 1e-3 * np.array([b for _, _, b in rows])
 
 
 def predict(dev: Device, layer_csv=None, *, accept=(), layer_model="auto") -> DeviceResult:

@@ -426,7 +426,9 @@ def _profile_design(name, system_name, slip_text, x_mm, delta_mm, p0_Pa, path):
                              forward=fwd, groups=groups)
 
 
+#: the device scenes' designs, the newest DEVICE_CACHE of them (as the cases' lru_cache(32))
 _DEVICE_DESIGNS: dict = {}
+DEVICE_CACHE = 32
 
 
 def _device_design(source, dev, layer):
@@ -466,41 +468,27 @@ def _device_design(source, dev, layer):
                                 steps=("inverse B (the paper's, Winkler layer) of the device's target",),
                                 forward=des.forward, groups=d, design=des)
     _DEVICE_DESIGNS[key] = res
+    while len(_DEVICE_DESIGNS) > DEVICE_CACHE:
+        del _DEVICE_DESIGNS[next(iter(_DEVICE_DESIGNS))]
     return res
 
 
 def read_profile(path, L_mm: float, source: str = "") -> tuple[tuple, tuple]:
-    """The x_mm, delta_mm columns of a layer profile CSV (header ``x_mm,delta_mm``), checked:
-    at least 4 rows, x strictly increasing from -L to L (to 1e-6 L), Delta finite and > 0.
-    ValueError naming the file and line."""
+    """The x_mm, delta_mm columns of a layer profile CSV (header ``x_mm,delta_mm``), checked
+    (ehd_reduced._io.read_points): at least 4 rows, x strictly increasing from -L to L (to
+    1e-6 L), Delta finite and > 0. ValueError naming the file and line."""
+    from ehd_reduced._io import read_points
     where = f"{source}: [layer] profile: {path}"
-    try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{where}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
-    rows = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip()]
-    if not rows or [c.strip() for c in rows[0][1].split(",")] != ["x_mm", "delta_mm"]:
-        raise ValueError(f"{where}: the first line must be the header x_mm,delta_mm")
-    x, d = [], []
-    for n, ln in rows[1:]:
-        cells = ln.split(",")
-        try:
-            if len(cells) != 2:
-                raise ValueError
-            a, b = float(cells[0]), float(cells[1])
-        except ValueError:
-            raise ValueError(f"{where}: line {n}: expected two numbers x_mm,delta_mm; got {ln!r}") from None
-        if not (math.isfinite(a) and math.isfinite(b) and b > 0):
-            raise ValueError(f"{where}: line {n}: x must be finite and Delta finite and > 0 (mm); got {ln!r}")
-        if x and a <= x[-1]:
-            raise ValueError(f"{where}: line {n}: x must increase strictly; {a!r} follows {x[-1]!r}")
-        x.append(a)
-        d.append(b)
-    if len(x) < 4:
-        raise ValueError(f"{where}: needs at least 4 points; got {len(x)}")
+
+    def header(h):
+        if h != ["x_mm", "delta_mm"]:
+            raise ValueError(f"{where}: the first line must be the header x_mm,delta_mm; got {','.join(h)!r}")
+    _, rows = read_points(path, where, value="Delta (mm)", min_points=4, check_header=header)
+    x = tuple(a for _, a, _ in rows)
+    d = tuple(b for _, _, b in rows)
     if abs(x[0] + L_mm) > 1e-6 * L_mm or abs(x[-1] - L_mm) > 1e-6 * L_mm:
         raise ValueError(f"{where}: x must run from -L to L = {L_mm:g} mm (the channel); got {x[0]!r} to {x[-1]!r}")
-    return tuple(x), tuple(d)
+    return x, d
 
 
 def write_profile(path, x_mm, delta_mm) -> Path:

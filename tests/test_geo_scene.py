@@ -276,7 +276,8 @@ def _scene_with(tmp_path, rows, p0="10.0"):
 @pytest.mark.parametrize("rows,needle", [
     ("x,d\n-50,1\n0,1\n25,1\n50,1\n", "header x_mm,delta_mm"),
     ("x_mm,delta_mm\n-50,1\n0,1\n0,1\n50,1\n", "line 4: x must increase strictly"),
-    ("x_mm,delta_mm\n-50,1\n0,-1\n25,1\n50,1\n", "line 3: x must be finite and Delta finite and > 0"),
+    ("x_mm,delta_mm\n-50,1\n0,-1\n25,1\n50,1\n", "line 3: Delta (mm) must be > 0"),
+    ("x_mm,delta_mm\n-50,1\n0,nan\n25,1\n50,1\n", "line 3: not finite"),
     ("x_mm,delta_mm\n-50,1\n0,one\n25,1\n50,1\n", "line 3: expected two numbers"),
     ("x_mm,delta_mm\n-50,1\n0,1\n25,1\n49,1\n", "x must run from -L to L = 50 mm"),
     ("x_mm,delta_mm\n-50,1\n50,1\n", "at least 4 points"),

@@ -286,3 +286,34 @@ def test_git_commit_is_the_checkouts_head():
     if not head or not Path(_io.__file__).resolve().is_relative_to(ROOT):
         pytest.skip("not run from a git checkout")
     assert _io.git_commit() == head
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("", "empty"),
+    ("x\n1\n2\n", "line 1: expected a header of two column names"),
+    ("x,v\n0,1\n1\n", "line 3: expected two numbers x,v"),
+    ("x,v\n0,1\n1,inf\n", "line 3: not finite"),
+    ("x,v\n0,1\n# a comment\n\n0,2\n", "line 5: x must increase strictly"),
+    ("x,v\n0,1\n1,0\n", "line 3: v must be > 0"),
+    ("x,v\n0,1\n", "at least 2 points; got 1"),
+])
+def test_read_points_names_the_file_and_the_line(tmp_path, text, needle):
+    from ehd_reduced._io import read_points
+    p = tmp_path / "p.csv"
+    p.write_text(text)
+    with pytest.raises(ValueError, match="P.CSV: ") as e:
+        read_points(p, "P.CSV", value="v")
+    assert needle in str(e.value)
+
+
+def test_read_points_reads_what_it_checks(tmp_path):
+    from ehd_reduced._io import read_points
+    p = tmp_path / "p.csv"
+    p.write_text("# made by hand\nx_mm , slip_um\n0,0\n\n2.5,1e-3\n")
+    header, rows = read_points(p, "p", zero_ok=True)
+    assert header == ["x_mm", "slip_um"] and rows == [(3, 0.0, 0.0), (5, 2.5, 1e-3)]
+    seen = []
+    got, _ = read_points(p, "p", zero_ok=True, check_header=lambda h: seen.append(h) or "ok")
+    assert got == "ok" and seen == [["x_mm", "slip_um"]]
+    with pytest.raises(ValueError, match="cannot read"):
+        read_points(tmp_path / "missing.csv", "p")
