@@ -266,6 +266,16 @@ def _check_gap_range(a, xi_grid, xi_out, g_out, kappa, phi0, gamma, p0_bar):
 _OPTIONS = {}  # runner -> the names of its options (read from its signature once)
 
 
+def option_names() -> tuple:
+    """The keywords :func:`solve` takes beyond the problem's own: ``method``, ``rtol`` and every
+    method's options (read from the methods' signatures, as :func:`solve` checks them)."""
+    import inspect
+    names = ["method", "rtol"]
+    for runner in (_solve_chebyshev, _solve_hs, _solve_fd, _solve_ivp):
+        names += [n for n in inspect.signature(runner).parameters if n not in ("prob", "xg") and n not in names]
+    return tuple(names)
+
+
 def _check_options(method, chosen, runner, options):
     allowed = _OPTIONS.get(runner)
     if allowed is None:

@@ -157,7 +157,8 @@ def _method_keywords(choice, spec):
     return kw
 
 
-_WINKLER_SOLVE = ("method", "rtol", "n", "n_max", "breakpoints", "refine", "max_points", "tol", "max_iter")
+#: the Winkler solvers' options (ehd_reduced.forward's methods, from their signatures)
+_WINKLER_SOLVE = forward.option_names()
 
 
 def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, layer=None, beta=None, nu=None, ends=None,

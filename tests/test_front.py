@@ -49,6 +49,16 @@ def test_the_winkler_layer_with_physics_states_its_expected_error():
     assert r.layer_model["model"] == "winkler" and r.layer_model["expected_error"] > 0.05  # 12 % in the slit
 
 
+@pytest.mark.parametrize("method, options", [("ivp", dict(integrator="LSODA")), ("chebyshev", dict(n=64)),
+                                             ("hermite-simpson", dict(max_points=4000)), ("fd-newton", dict(max_iter=40))])
+def test_the_winkler_layer_with_physics_takes_every_option_of_its_solvers(method, options):
+    """Each Winkler method's own option passes through the front unchanged (a list typed by hand
+    in the front missed the ivp method's integrator)."""
+    r = er.solve(T2.xi_at, T2.b_over_H_at, **KW, layer="winkler", nu=NU, beta=T2.beta, method=method, **options)
+    ref = forward.solve(T2.xi_at, T2.b_over_H_at, **KW, method=method, **options)
+    assert np.array_equal(r.gap, ref.gap) and r.method == ref.method
+
+
 def test_the_spelling_of_earlier_releases_names_its_model():
     kw = dict(KW, nu=NU, beta=T2.beta, layer="extended")
     assert er.solve(T2.xi_at, 0.0, **kw).layer_model["model"] == "plane-strain"
