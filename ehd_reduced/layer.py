@@ -1099,7 +1099,7 @@ class SpanFilm:
         that factorisation, scaled by the ratio of the diagonals (a few back-substitutions
         instead of a factorisation), to PCG_TOL; a solve that needs more than REFACTOR_AFTER
         iterations makes the next one factorise its own matrix."""
-        from scipy.linalg import cho_solve_banded, cholesky_banded
+        from scipy.linalg.lapack import dpbtrf, dpbtrs
         nx, nz = self.shape
         wz = self.column_widths(g_edge)
         kx = 0.5 * (c[:-1] * wz[:-1] + c[1:] * wz[1:]) / self.dx[:, None]  # (nx - 1, nz): faces i | i + 1
@@ -1118,7 +1118,7 @@ class SpanFilm:
             if sol is None or its > self.REFACTOR_AFTER:
                 self._fac = None
         if sol is None:
-            ab = np.zeros((nz + 1, ni * nz))
+            ab = np.zeros((nz + 1, ni * nz), order="F")  # LAPACK's column-major band, filled in place
             ab[nz] = diag.ravel()
             z1 = np.zeros((ni, nz))
             z1[:, 1:] = -kz[1:-1]  # (i, j - 1) -- (i, j), stored at the column of the later one
@@ -1126,8 +1126,12 @@ class SpanFilm:
             x1 = np.zeros((ni, nz))
             x1[1:] = -kx[1:-1]  # (i - 1, j) -- (i, j)
             ab[0] = x1.ravel()
-            cb = cholesky_banded(ab, lower=False, check_finite=False)
-            sol = cho_solve_banded((cb, False), rhs, check_finite=False)
+            cb, info = dpbtrf(ab, lower=0, overwrite_ab=1)  # LAPACK's, as cholesky_banded (without its copies)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"the span film's matrix is not positive definite (dpbtrf info {info})")
+            sol, info = dpbtrs(cb, rhs, lower=0)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"the span film's banded solve failed (dpbtrs info {info})")
             self._fac = (cb, diag.ravel().copy())
         self._last = sol
         p = np.zeros((nx, nz))
@@ -1145,7 +1149,7 @@ class SpanFilm:
         (scaled by sqrt(diag_kept / diag)), from the last solution: (solution, iterations), or
         (None, iterations) when its residual does not reach PCG_TOL of the right-hand side's in
         PCG_MAX iterations."""
-        from scipy.linalg import cho_solve_banded
+        from scipy.linalg.lapack import dpbtrs
         cb, d0 = fac
         ni, nz = diag.shape
         dg = diag.ravel()
@@ -1160,8 +1164,8 @@ class SpanFilm:
             out[:-1] -= kxi * u[1:]
             return out.ravel()
 
-        def M(r):
-            return sc * cho_solve_banded((cb, False), sc * r, check_finite=False)
+        def M(r):  # LAPACK's banded Cholesky solve on the kept (column-major) factor, as cho_solve_banded
+            return sc * dpbtrs(cb, sc * r, lower=0)[0]
 
         def dot(a, b):  # a ufunc reduction: BLAS's ddot runs threads on vectors this long (slow under load)
             return float(np.multiply(a, b).sum())
