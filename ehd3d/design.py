@@ -755,22 +755,31 @@ def _gap_png(path: Path, plan: Plan, final: dict, start: dict | None, T: np.ndar
     import matplotlib.pyplot as plt
 
     from ehd_reduced._io import atomic_path
+    dev = plan.scene.case.device
+    if dev is None:  # a scene: the paper's variables
+        X, G = (lambda x: np.asarray(x)), (lambda g: np.asarray(g))
+        xlabel, glabel = "x = x* / (kappa L)", "midplane gap / H"
+    else:  # a device file: its units, x from the inlet
+        X = lambda x: (np.asarray(x) * plan.scene.kappa + 1.0) * plan.L_mm  # noqa: E731
+        G = lambda g: np.asarray(g) * 1e6 * dev.H  # noqa: E731
+        xlabel, glabel = "x from the inlet (mm)", "channel height at mid-span (um)"
     fig, (ax, ay) = plt.subplots(2, 1, figsize=(7.0, 6.0), sharex=True, height_ratios=(2, 1))
-    ax.plot(plan.x, T, "k-", lw=2.5, alpha=0.35, label="target")
+    ax.plot(X(plan.x), G(T), "k-", lw=2.5, alpha=0.35, label="target")
     if start is not None:
-        ax.plot(start["x3d"], start["g3d"], "C1--", label=f"reduced-model design, 3D ({start['level']}): "
-                                                         f"{100 * start['err']:.2g} %")
-    ax.plot(final["x3d"], final["g3d"], "C0-", label=f"final design, 3D ({final['level']}): {100 * final['err']:.2g} %")
-    ax.set_ylabel("midplane gap / H")
+        ax.plot(X(start["x3d"]), G(start["g3d"]), "C1--", label=f"reduced-model design, 3D ({start['level']}): "
+                                                               f"{100 * start['err']:.2g} %")
+    ax.plot(X(final["x3d"]), G(final["g3d"]), "C0-",
+            label=f"final design, 3D ({final['level']}): {100 * final['err']:.2g} %")
+    ax.set_ylabel(glabel)
     label = Path(plan.scene_file).stem + ("" if plan.scene.dimension == 2 else
                                           f", layer sides {plan.scene.boundary.layer_sides}")
     ax.set_title(f"{label}: designed layer (max |gap - target| / max target)", fontsize=10)
     ax.legend(fontsize=8)
-    ay.plot(plan.x, final["layer"].thick * plan.L_mm, "C0-", label="final layer")
+    ay.plot(X(plan.x), final["layer"].thick * plan.L_mm, "C0-", label="final layer")
     if start is not None:
-        ay.plot(plan.x, start["layer"].thick * plan.L_mm, "C1--", label="reduced-model layer")
-    ay.set_xlabel("x = x* / (kappa L)")
-    ay.set_ylabel("Delta (mm)")
+        ay.plot(X(plan.x), start["layer"].thick * plan.L_mm, "C1--", label="reduced-model layer")
+    ay.set_xlabel(xlabel)
+    ay.set_ylabel("layer thickness Delta (mm)")
     ay.legend(fontsize=8)
     fig.tight_layout()
     with atomic_path(path) as p:

@@ -243,6 +243,14 @@ def _device_args(args, command):
     check_output_path(args.out, "--out", kind="dir")
 
 
+def _case_args(args):
+    """A paper case's command: the device file's options do not apply."""
+    for flag, given in (("--out", args.out is not None), ("--accept", bool(args.accept)),
+                        ("--no-robustness", args.no_robustness)):
+        if given:
+            raise Refused(f"{flag} applies to a device file (DEVICE.toml), not to --case {args.case}")
+
+
 def _load_device(args):
     if importlib.util.find_spec("matplotlib") is None:  # design.png: found out before anything runs
         raise Failed("a device file's design.png needs matplotlib; install it with: pip install matplotlib")
@@ -274,6 +282,10 @@ def _device_summary(res, out):
     lines += [f"  note: {t}" for t in res.notes]
     lines += [f"  warning: {c.message}" for c in tuple(res.device.checks) + tuple(res.checks)
               if c.severity == "warning"]
+    if res.robustness is not None:
+        rob = res.robustness
+        lines.append(f"  robustness ({rob['solves']} solves, {rob['time_s']:.3g} s; layer and outlet pressure held):")
+        lines += [f"    {t}" for t in rob["summary"]]
     lines.append(f"wrote {out}: design.json, layer.csv, design.png; the 3D check: docker/run mpirun -n 2 python3 -m "
                  f"ehd3d run {out}/check-3d.toml --out {out}-3d")
     return "\n".join(lines)
@@ -285,6 +297,9 @@ def _cmd_design_device(args) -> int:
     dev = _load_device(args)
     with Progress(f"design: {args.device}", after=_PROGRESS_AFTER, every=_PROGRESS_EVERY):
         res = dd.design(dev, accept=tuple(args.accept), layer_model=args.layer_model)
+    if not args.no_robustness:
+        with Progress(f"design: {args.device}: robustness", after=_PROGRESS_AFTER, every=_PROGRESS_EVERY):
+            res = dd.with_robustness(res)
     out = dd.write(res, args.out, tool="ehd_reduced design")
     print(_device_summary(res, out))
     return 0
@@ -296,6 +311,9 @@ def _cmd_predict_device(args) -> int:
     dev = _load_device(args)
     with Progress(f"predict: {args.device}", after=_PROGRESS_AFTER, every=_PROGRESS_EVERY):
         res = dd.predict(dev, args.layer, accept=tuple(args.accept), layer_model=args.layer_model)
+    if not args.no_robustness:
+        with Progress(f"predict: {args.device}: robustness", after=_PROGRESS_AFTER, every=_PROGRESS_EVERY):
+            res = dd.with_robustness(res)
     out = dd.write(res, args.out, tool="ehd_reduced predict")
     print(_device_summary(res, out))
     return 0
@@ -306,6 +324,7 @@ def _cmd_design(args) -> int:
         return _cmd_design_device(args)
     if args.case is None:
         raise Refused("design: give a device file (design DEVICE.toml --out DIR) or --case NAME (a paper case)")
+    _case_args(args)
     _check_layer_options(args)
     if args.output is not None:
         check_output_path(args.output, "-o")
@@ -506,6 +525,7 @@ def _cmd_predict(args) -> int:
                       "NAME (a paper case)")
     if args.layer is not None:
         raise Refused("--layer (a layer CSV) applies to a device file: predict DEVICE.toml --layer layer.csv")
+    _case_args(args)
     from . import front, params
     _check_layer_options(args)
     if args.output is not None:
@@ -666,6 +686,9 @@ def _case_options(p, models=LAYER_MODEL_CHOICES):
     p.add_argument("--accept", nargs="+", default=[], metavar="CHECK",
                    help="with a device file: checks whose errors are accepted (recorded in design.json): "
                         "reynolds, slenderness, width, target_slope, layer_bounds, strain, aspect, ...")
+    p.add_argument("--no-robustness", action="store_true",
+                   help="with a device file: skip the robustness (the height when E, nu, the flow rate and the layer "
+                        "are off by E +-20 %%, nu +-0.005, Q +-10 %%, thickness +-20 um, and at 0.5-1.5 x the flow rate)")
     p.add_argument("--case", default=None, choices=cases.NAMES, metavar="NAME",
                    help=f"a paper case instead of a device file, one of: {', '.join(cases.NAMES)}")
     p.add_argument("--system", choices=SYSTEMS, default="table1", help="dimensional system (default table1)")

@@ -605,3 +605,133 @@ def _oriented(xyz, tri):
                         seen[j] = True
                         queue.append(j)
     return pts, t
+
+
+# -- a device's design (ehd_reduced design DEVICE.toml --out DIR) ------------------------------
+
+def device_layer(directory, width_mm=None):
+    """The layer of an ``ehd_reduced design`` (or ``predict``) output directory: its
+    ``layer.csv`` (x_mm from the inlet, thickness_mm) and the full width from ``design.json``
+    (the device's channel width, 2W). The slit (width = "inf") has no width: ``width_mm`` is then
+    required; with a finite width ``width_mm`` overrides it (a layer wider than the channel).
+
+    Returns (x_mm, delta_mm, width_mm, info): info has the directory, the device file, the kind
+    and where the width came from. A directory without those files, or a design.json that is
+    not a device's, is refused (ValueError naming the file)."""
+    import json
+
+    from ehd_reduced.device_design import read_layer_csv
+
+    d = Path(directory)
+    js, csv = d / "design.json", d / "layer.csv"
+    for f in (js, csv):
+        if not f.is_file():
+            raise ValueError(f"{d}: not an ehd_reduced design output directory: {f.name} is missing (python3 -m "
+                             "ehd_reduced design DEVICE.toml --out DIR writes design.json and layer.csv)")
+    try:
+        rec = json.loads(js.read_text())
+        derived = rec["device"]["derived"]
+        w_half = derived["W_m"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{js}: not a device's design.json (no device.derived.W_m: {exc})") from None
+    slit = w_half in ("inf", None) or not math.isfinite(float(w_half))
+    if slit:
+        if width_mm is None:
+            raise ValueError(f"{js}: the device is the 2D slit (width = \"inf\"): it has no width; give the "
+                             "layer's full width in mm with --width-mm (width_mm)")
+        width, source = width_mm, "--width-mm (the device is the slit)"
+    elif width_mm is None:
+        width, source = 2e3 * float(w_half), "the device's channel width (2W)"
+    else:
+        width, source = width_mm, f"--width-mm (the device's channel width is {2e3 * float(w_half):g} mm)"
+    x_m, t_m = read_layer_csv(csv)
+    info = dict(directory=str(d), device=rec["device"].get("source"), kind=rec.get("kind"), width_from=source,
+                layer_csv=str(csv))
+    return 1e3 * x_m, 1e3 * t_m, width, info
+
+
+def export_device(directory, *, out=None, width_mm=None, chord_tol_mm=None) -> dict:
+    """The STEP and STL (mm) of a device design's layer (:func:`device_layer`), written into
+    ``out`` (default: the design's directory itself) as ``layer.step``, ``layer.stl`` and
+    ``cad.json``: built and read back (:func:`read_back`; the STL must be closed, consistently
+    and outward wound) in a scratch directory beside the target, then moved into place (an
+    export that fails leaves the directory as it was). x runs from the inlet (0) to the
+    outlet, y = 0 is the face that lines the channel, z across the full width. Returns the
+    record written to cad.json."""
+    import json
+    import time
+
+    from ehd_reduced._io import json_text
+
+    t0 = time.perf_counter()
+    x, delta, width, info = device_layer(directory, width_mm)
+    _check(x, delta, width, chord_tol_mm)  # before anything is written
+    target = Path(directory if out is None else out)
+    target.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".ehd-cad-", dir=target) as scratch:
+        s = Path(scratch)
+        res = export_layer(x, delta, width, s / "layer.step", s / "layer.stl", chord_tol_mm=chord_tol_mm)
+        back = read_back(s / "layer.step", s / "layer.stl")
+        bad = [k for k in ("stl_closed", "stl_oriented", "stl_outward") if not back[k]]
+        bad += [k for k in ("stl_normals_disagree", "stl_degenerate") if back[k]]
+        if bad:
+            raise RuntimeError(f"{target / 'layer.stl'}: the STL written fails its read-back ({', '.join(bad)}): "
+                               f"{back}; not kept")
+        trapezoid = float(width * np.sum(np.diff(x) * (delta[1:] + delta[:-1]) / 2))
+        record = dict(**info, width_mm=float(width), length_mm=float(x[-1] - x[0]),
+                      max_thickness_mm=float(delta.max()), min_thickness_mm=float(delta.min()),
+                      trapezoid_volume_mm3=trapezoid, **res, read_back=back,
+                      step_volume_difference=back["step_volume_mm3"] / trapezoid - 1,
+                      stl_volume_difference=back["stl_volume_mm3"] / trapezoid - 1,
+                      time_s=time.perf_counter() - t0,
+                      note="mm; x from the inlet (0) to the outlet, y = 0 the face that lines the channel, y = "
+                           "Delta(x) the face bonded to the platform (the mould's profile), z across the full "
+                           "width; the STL is binary, its triangles wound counter-clockwise seen from outside")
+        (s / "cad.json").write_text(json_text(record))
+        for name in ("layer.step", "layer.stl", "cad.json"):
+            os.replace(s / name, target / name)
+    json.loads((target / "cad.json").read_text())
+    return record
+
+
+def device_main(argv=None) -> int:
+    """``python3 -m geo cad DIR [--out OUT] [--width-mm MM] [--chord-tol-mm MM]``: the layer of
+    an ``ehd_reduced design`` output directory DIR as layer.step, layer.stl and cad.json (in DIR,
+    or OUT). Exit 0; 2 refused before anything is written (not a design directory, the slit
+    without --width-mm, a width or profile OpenCASCADE cannot build); 1 it ran and failed."""
+    import argparse
+    import sys
+
+    from ehd_reduced import cmdline
+
+    from .parallel import main as guarded
+
+    p = cmdline.ArgumentParser(prog="python -m geo cad", description=device_main.__doc__.split("\n\n")[0])
+    p.add_argument("directory", help="an ehd_reduced design output directory (design.json, layer.csv)")
+    p.add_argument("--out", default=None, help="where to write layer.step, layer.stl, cad.json (default: DIR)")
+    p.add_argument("--width-mm", type=float, default=None,
+                   help="the layer's full width in mm (default: the device's channel width; required for the slit)")
+    p.add_argument("--chord-tol-mm", type=float, default=None, metavar="MM",
+                   help="the STL's largest distance from the profile curve (default: 1e-3 mm, or a thousandth "
+                        "of the thinnest point if smaller; at least 1e-6)")
+    args = p.parse_args(sys.argv[2:] if argv is None else argv)
+
+    def run():
+        try:
+            rec = export_device(args.directory, out=args.out, width_mm=args.width_mm, chord_tol_mm=args.chord_tol_mm)
+        except ValueError as exc:
+            cmdline.error(exc)
+            return cmdline.EXIT_REFUSED
+        except RuntimeError as exc:
+            cmdline.error(exc)
+            return cmdline.EXIT_FAILED
+        except OSError as exc:
+            cmdline.error(f"{exc.filename or args.directory}: {exc.strerror or exc}")
+            return cmdline.EXIT_FAILED
+        out = Path(args.directory if args.out is None else args.out)
+        print(f"{out}: layer.step, layer.stl ({rec['stl_triangles']} triangles, {rec['length_mm']:g} x "
+              f"{rec['width_mm']:g} mm, {rec['min_thickness_mm']:.4g} to {rec['max_thickness_mm']:.4g} mm thick; "
+              f"STEP {rec['read_back']['step_volume_mm3']:.6g} mm^3, width x trapezoid of layer.csv "
+              f"{rec['trapezoid_volume_mm3']:.6g} mm^3), cad.json, {rec['time_s']:.1f} s")
+        return 0
+    return guarded(run, prog="geo cad")
