@@ -9,6 +9,9 @@
 #             validation/report.md (about half an hour on 2 cores)
 # make design the design loop (ehd3d design) for the twelve appendix scenes against the 3D
 #             reference: validation/design/report.md (about an hour on 2 cores)
+# make docs   the documentation (Sphinx, docs/) as HTML into build/docs, warnings as
+#             errors, its tutorials executed, in a throw-away venv with the docs extra;
+#             part of make test (about 1.5 minutes)
 # make image  build docker/Dockerfile (docker, else podman) and run make test
 #             inside it in a RUN step (docker/build-image; not part of make test)
 # make clean  remove what builds and tests leave in the checkout
@@ -33,12 +36,12 @@ no_tests = { status=$$?; if [ $$status -eq 5 ]; then \
 TEST_TIMEOUT ?= 1800
 MPI_TIMEOUT ?= 600
 
-.PHONY: env test test-host test-env test-mpi demo validate design image clean clean-env
+.PHONY: env test test-host docs test-env test-mpi demo validate design image clean clean-env
 
 env:
 	docker/provision
 
-test: env test-host test-env test-mpi
+test: env test-host docs test-env test-mpi
 
 # The reduced model on the host's own Python, in a throw-away venv holding
 # only the installed project and its declared test dependencies: proves
@@ -52,6 +55,24 @@ test-host:
 	"$$tmp/venv/bin/pip" install --disable-pip-version-check -q ".[test]"; \
 	cd "$$tmp"; \
 	"$$tmp/venv/bin/python" -m pytest -p no:cacheprovider -m "not dolfinx" "$(CURDIR)/tests" || $(no_tests)
+
+# The documentation, in a throw-away venv holding the docs extra (Sphinx, MyST, myst-nb, furo;
+# pinned in pyproject.toml) and the project's own dependencies: warnings are errors (-W, every
+# one listed: --keep-going), so a broken page, a dead link, a tutorial that fails or a docstring
+# that is not valid reStructuredText fails make test. The tables and the command-line reference
+# are generated from the project's records and parsers (docs/_ext/ehd_docs.py); the FEniCSx
+# modules are mocked. DOCS_TIMEOUT (s) stops a hung tutorial kernel.
+DOCS_OUT ?= build/docs
+DOCS_TIMEOUT ?= 900
+docs:
+	tmp=$$(mktemp -d); trap 'rm -rf "$$tmp"' EXIT; \
+	$(PYTHON) -m venv "$$tmp/venv"; \
+	"$$tmp/venv/bin/pip" install --disable-pip-version-check --no-compile -q ".[docs]"; \
+	rm -rf "$(DOCS_OUT)"; \
+	OPENBLAS_NUM_THREADS=1 timeout -k 30 $(DOCS_TIMEOUT) "$$tmp/venv/bin/python" -m sphinx -W --keep-going -q \
+		-b html -d "$$tmp/doctrees" docs "$(DOCS_OUT)" || { status=$$?; [ $$status -ne 124 ] || \
+		echo "make: error: 'make docs' stopped at its time limit (DOCS_TIMEOUT, $(DOCS_TIMEOUT) s)" >&2; exit $$status; }; \
+	echo "make docs: $(DOCS_OUT)/index.html"
 
 test-env: env
 	timeout -k 30 $(TEST_TIMEOUT) $(RUN) python3 -m pytest -m "not host" tests || $(no_tests)
