@@ -119,10 +119,10 @@ class _Solver:
     thickness offset changed (each distinct input solved once)."""
 
     def __init__(self, result):
-        from .device_design import _grid
         self.result = result
         self.dev = dev = result.device
-        x = _grid(dev)
+        k = dev.groups.kappa  # the design's grid (x in [-1/kappa, 1/kappa], as many points as the result's)
+        x = np.linspace(-1.0 / k, 1.0 / k, np.size(result.x_m))
         if x.shape != np.shape(result.x_m) or not np.allclose(dev.x_inlet(x), result.x_m, rtol=0, atol=1e-12 * dev.L):
             x = dev.x_model(result.x_m)
         self.x = x
