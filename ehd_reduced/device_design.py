@@ -99,6 +99,12 @@ class DeviceResult:
         return d
 
 
+#: a design's tolerance on its own reduced model: max |height - target| / max target (the layer
+#: models' expected errors are 0.03-1 %: a design 1 % off its target would hide them); where the
+#: layer cannot meet it (a roller end's bulge of a nearly incompressible layer), the extended
+#: inverse's default (1e-2), and the notes say how far the design is from its target
+DESIGN_TOL = 1e-3
+
 #: the robustness curves' points in design.json (every n-th of the model's grid, and the last)
 ROBUSTNESS_EVERY = 10
 
@@ -559,8 +565,20 @@ def design(dev: Device, *, accept=(), tol=None, layer_model="auto", n_points=Non
     t0 = time.perf_counter()
     g = dev.groups
     x = _grid(dev, n)
-    des = front.inverse_b(dev.target_gap, dev.slip_input, gamma=g.gamma, kappa=g.kappa, phi0=g.phi0, beta=g.beta,
-                          x=x, layer=dev.layer(layer_model), **({} if tol is None else {"tol": tol}))
+    kw = dict(gamma=g.gamma, kappa=g.kappa, phi0=g.phi0, beta=g.beta, x=x, layer=dev.layer(layer_model))
+    design_notes = ()
+    if tol is not None:
+        des = front.inverse_b(dev.target_gap, dev.slip_input, **kw, tol=tol)
+    else:  # DESIGN_TOL where the layer can meet it, else the extended inverse's own default, said in the notes
+        try:
+            des = front.inverse_b(dev.target_gap, dev.slip_input, **kw, tol=DESIGN_TOL)
+        except InfeasibleTargetError as first:
+            des = front.inverse_b(dev.target_gap, dev.slip_input, **kw)
+            miss = float(np.abs(np.asarray(des.gap) - np.asarray(des.gap_target)).max()
+                         / np.abs(np.asarray(des.gap_target)).max())
+            design_notes = (f"the reduced design meets the target to {100 * miss:.2g} % of the max target, not "
+                            f"{100 * DESIGN_TOL:g} % ({first}); the height's expected error adds this miss to the "
+                            f"model's",)
     x_m = dev.x_inlet(x)
     thickness = des.beta * np.asarray(des.xi) * dev.L
     target = dev.target_gap(x) * dev.H * np.ones_like(x)
@@ -597,7 +615,7 @@ def design(dev: Device, *, accept=(), tol=None, layer_model="auto", n_points=Non
               if c.severity == "error" else c for c in checks]
     return DeviceResult(kind="design", device=dev, x_m=x_m, thickness_m=thickness, height_m=height, target_m=target,
                         outlet_pressure_Pa=p0, inlet_pressure_Pa=p_in, layer_model=dict(des.layer_model),
-                        checks=tuple(checks), misses=misses, solve_time_s=time.perf_counter() - t0, notes=notes,
+                        checks=tuple(checks), misses=misses, solve_time_s=time.perf_counter() - t0, notes=design_notes + notes,
                         bounded=bounded)
 
 

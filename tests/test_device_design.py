@@ -72,7 +72,9 @@ def test_a_layer_beyond_the_bounds_is_refused_with_where_and_by_how_much(tmp_pat
     assert cli.main(["design", str(dev), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "above the max_thickness 0.8 mm" in err and " mm thick at x = " in err and "--accept layer_bounds" in err
-    assert not out.exists() and err.count("\n") == 1
+    lines = err.strip().splitlines()  # a progress line may come first (a design past a few seconds)
+    assert not out.exists() and lines[-1].startswith("error: ") and sum(ln.startswith("error") for ln in lines) == 1
+    assert all(ln.startswith("design: ") for ln in lines[:-1])
     # accepted: the layer cut to the bound, and where the height then misses, in the record
     assert cli.main(["design", str(dev), "--out", str(out), "--accept", "layer_bounds"]) == 0
     summary = capsys.readouterr().out
