@@ -376,8 +376,15 @@ def _start(plan: Plan) -> Layer:
 
 
 def _floored(plan: Plan, thick: np.ndarray) -> np.ndarray:
-    """The layer with the mesh's thin-spot floor applied (what the 3D solve meshes)."""
-    return np.maximum(thick, plan.scene.mesh.thin_floor * thick.max())
+    """The layer with the mesh's thin-spot floor applied (what the 3D solve meshes) and, for a
+    device file, cut to its manufacturing bounds (min_thickness, max_thickness: every layer the
+    loop tries and the design it gives are within them; its max_slope is not enforced here)."""
+    thick = np.maximum(thick, plan.scene.mesh.thin_floor * thick.max())
+    dev = plan.scene.case.device
+    if dev is not None and (dev.min_thickness is not None or dev.max_thickness is not None):
+        L = plan.scene.L
+        thick = np.clip(thick, (dev.min_thickness or 0.0) / L, (dev.max_thickness or math.inf) / L)
+    return thick
 
 
 #: the fit's smoothness weight and its largest factor (e^4)

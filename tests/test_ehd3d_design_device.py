@@ -123,3 +123,22 @@ def test_the_fit_holds_an_outlet_pressure_the_device_gives(tmp_path):
     assert not auto.outlet_pressure_given
     a0 = _start(auto)
     assert _correct(auto, a0.reduced_gap * lift, a0, "coarse").p0_bar != a0.p0_bar  # auto: a design variable
+
+
+def test_the_loop_s_layers_keep_the_device_s_manufacturing_bounds(tmp_path):
+    """A device's max_thickness below the reduced design's peak (2.9 mm for the paper's slit):
+    the loop's start layer is within it (the reduced model's layer cut there), and so is every
+    corrected layer."""
+    from ehd3d.design import _correct, _start
+    text = SLIT.read_text(encoding="utf-8").replace('outlet_thickness = "1 mm"',
+                                                    'outlet_thickness = "1 mm"\nmax_thickness = "2.5 mm"')
+    dev = tmp_path / "bounded.toml"
+    dev.write_text(text, encoding="utf-8")
+    plan = _plan(dev, level="coarse")
+    L_mm = 1e3 * plan.scene.L
+    free = _start(_plan(SLIT, level="coarse"))
+    assert free.thick.max() * L_mm > 2.8  # the unbounded design exceeds the bound
+    layer = _start(plan)
+    assert layer.thick.max() * L_mm <= 2.5 * (1 + 1e-12)
+    nxt = _correct(plan, layer.reduced_gap * 1.02, layer, "coarse")
+    assert nxt.thick.max() * L_mm <= 2.5 * (1 + 1e-12)
