@@ -66,15 +66,5 @@ html_static_path = []
 # a blank line or "::"): shown preformatted, as written, instead of failing the build. Each is a
 # docstring to fix in its module; remove it here once it is.
 ehd_plain_docstrings = (
-    "ehd3d.fluid",                                  # bullet list ends without a blank line
-    "ehd3d.lubrication",                            # definition list ends without a blank line
-    "ehd_reduced.front.solve",                      # "Parameters beyond ...'s" as a section title
-    "ehd_reduced.layer_models.Layer",               # unexpected indentation
-    "ehd_reduced.inverse",                          # indented formulas in a definition list
     "ehd_reduced.extended.solve_extended",          # unexpected indentation
-    "ehd_reduced.layer.Layer",                      # field list ends without a blank line
-    "ehd_reduced.model.uniform_slip_potential",     # definition list ends without a blank line
-    "ehd_reduced.fields",                           # indented formulas
-    "ehd_reduced.cli",                              # indented example block without "::"
-    "ehd_reduced.cmdline.error",                    # ``error: `` (inline literal ending in a space)
 )

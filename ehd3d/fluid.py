@@ -1,6 +1,6 @@
 """Steady incompressible Navier-Stokes in the deformed channel (ALE).
 
-Taylor-Hood Q2/Q1 on quadrilaterals or hexahedra. Weak form (mm, Pa, s):
+Taylor-Hood Q2/Q1 on quadrilaterals or hexahedra. Weak form (mm, Pa, s)::
 
     mu (grad u, grad v) + rho (grad(u) u, v) - (p, div v) - (q, div u)
       + p_in <n, v>_inlet + p0 <n, v>_outlet + Nitsche-Robin slip terms = 0,
@@ -11,7 +11,7 @@ exactly Q. Walls: no slip on the interface (steady: the wall does not move)
 and on the fluid side walls; on the bottom wall no penetration (u_y = 0,
 strong) and Navier slip u_t = b du_t/dy for the tangential components,
 imposed with the Nitsche form of Juntunen & Stenberg (Math. Comp. 78, 2009)
-for the Robin condition b du_t/dn + u_t = 0 (n outward):
+for the Robin condition b du_t/dn + u_t = 0 (n outward)::
 
     + <mu/(b + g h) u_t, v_t> - <mu g h/(b + g h) du_t/dn, v_t>
     - <mu g h/(b + g h) u_t, dv_t/dn> - <mu b g h/(b + g h) du_t/dn, dv_t/dn>,

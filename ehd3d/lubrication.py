@@ -8,15 +8,17 @@ ones. The layer (:mod:`ehd3d.solid`) is the same.
 Flux of the film (derived here; no slip on the layer, Navier slip u = b du/dy on
 the bottom wall y = 0). For a film 0 < y < h with the pressure p(x, z) uniform
 across it, mu u_yy = grad p, so u = (grad p / 2 mu) (y^2 - A y - B); u(h) = 0 and
-u(0) = b u_y(0) give A = h^2 / (h + b), B = b A, and the flux per unit width
+u(0) = b u_y(0) give A = h^2 / (h + b), B = b A, and the flux per unit width::
 
     q = int_0^h u dy = -(h^3 / 12 mu) (h + 4 b) / (h + b) grad p = -k(h, b) grad p.
 
 Mass conservation, div q = 0 on the interface surface, with
-  p = p_in at the inlet x = -L (uniform: the full model's inlet carries the
-      uniform traction -p_in n), p = p0 at the outlet x = +L,
-  q . n = 0 at the symmetry plane z = 0 (natural),
-  and at a no-slip side wall z = +-W (3D) the wall's own layer (below).
+
+- p = p_in at the inlet x = -L (uniform: the full model's inlet carries the
+  uniform traction -p_in n), p = p0 at the outlet x = +L,
+- q . n = 0 at the symmetry plane z = 0 (natural),
+- and at a no-slip side wall z = +-W (3D) the wall's own layer (below).
+
 The equation is linear in p for a given gap: p = p0 + (p_in - p0) phi, with
 phi = 1 at the inlet, 0 at the outlet. The flux through the inlet is
 (p_in - p0) C with the conductance C = a(phi, phi) = int k |grad phi|^2 (the
@@ -28,7 +30,7 @@ layer of width ~h beside it. The inner problem (a semi-infinite strip 0 < y < h,
 z' = W - z > 0, mu lap u = grad p, u = 0 at z' = 0 and at y = h, Navier slip at
 y = 0) has the solution u_inf(y) - sum_n a_n phi_n(y) exp(-t_n z'/h) with
 phi_n = sin(t_n (1 - y/h)), tan t_n = -t_n b/h; the flux lost to the wall is
-that of a strip of width c(b/h) h with
+that of a strip of width c(b/h) h with::
 
     c(beta) = sum_n a_n <1, phi_n> / (t_n q_inf),   c(0) = 0.3151 (96/pi^5 sum_odd n^-5,
     the classical 1 - 0.630 h/w of a wide duct of width w = 2W), c(inf) = 0.6302,

@@ -29,6 +29,7 @@ Layer options that do not apply are refused (exit 2), never ignored: --width,
 --film span with --sides rollers without --layer-3d (plane strain across the
 span: the film is uniform across it); --film averaged with --layer-3d (the 3D
 layer's film is the span film).
+
 ``solve --xi EXPR --b EXPR --phi0 F --p0-bar F [--gamma F] [--kappa F] [--n N] [--method M] [--json] [-o FILE]``
     The forward problem for a layer profile xi(x) and slip b/H(x) given as
     formulas in x (numbers, ``x``, ``+ - * / **``, ``pi``, ``e`` and the

@@ -95,7 +95,7 @@ def one_line(message) -> str:
 
 
 def error(message) -> None:
-    """Print ``error: `` + the message squeezed onto one line, on stderr."""
+    """Print ``error:``, a space and the message squeezed onto one line, on stderr."""
     print("error: " + one_line(message), file=sys.stderr, flush=True)
 
 

@@ -1,6 +1,6 @@
 """Flow and solid fields of a forward solution, in closed form.
 
-With g the gap, bb = b/H, p' = dp/dx and K = g^2 / (g + bb):
+With g the gap, bb = b/H, p' = dp/dx and K = g^2 / (g + bb)::
 
     v_x(x, y)   = (1/2) p' [y^2 - K (y + bb)]
     dv_x/dy     = (1/2) p' [2 y - K]

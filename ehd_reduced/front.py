@@ -170,10 +170,11 @@ def solve(xi=1.0, b_over_H=0.0, *, gamma, kappa, phi0, p0_bar, layer=None, beta=
     :func:`ehd_reduced.forward.solve` (its parameters, methods and options, bit for bit). With
     them: the model of :func:`ehd_reduced.layer_models.choose` for this layer (``auto`` unless
     ``layer`` names one; module docstring), solved by its method module, its choice in the
-    result's ``layer_model``.
+    result's ``layer_model``. The parameters below are those beyond
+    :func:`ehd_reduced.forward.solve`'s.
 
-    Parameters beyond :func:`ehd_reduced.forward.solve`'s
-    ----------------------------------------------------
+    Parameters
+    ----------
     layer : None, a Layer, "auto", a model's name, or "extended" (module docstring).
     beta : max Delta / L (> 0), required with the physics.
     nu, ends, width, sides : the layer's physics (:class:`~ehd_reduced.layer_models.Layer`).

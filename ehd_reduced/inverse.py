@@ -2,20 +2,26 @@
 condition p' g^3 (g + 4 bb) + 12 (g + bb) = 0 and the Winkler relation
 p = (g - 1) / (a xi), a = phi0 / gamma (see :mod:`ehd_reduced.model`).
 
-A: slip for a target gap, layer given. With p = (g - 1)/(a xi) known and
-   t = g^3 p', the flux condition is linear in bb:
-       bb = -(g / 4) (12 + t) / (3 + t),
-   so bb >= 0 needs -12 <= t < -3; p0_bar = (g_out - 1) / (a xi_out).
-B: layer for a target gap, slip given. The flux condition fixes p' from the
-   target alone, so p is a quadrature,
-       p(x) = p0_bar + int_x^{1/kappa} 12 (g + bb) / (g^3 (g + 4 bb)) dx',
-   with xi(1/kappa) = 1, i.e. p0_bar = (g_out - 1) / a, and then
-   xi = (g - 1) / (a p).
-C: slip for a target bottom shear tau with the gap known. The bottom shear is
-   tau = 6 / (g (g + 4 bb)), so
-       bb = (g / 4) (6 / (g^2 tau) - 1),
-   and bb >= 0 needs tau <= 6 / g^2. (The paper's printed formula for C has
-   the bracket inverted; this one returns bb = 0 for the no-slip shear 6/g^2.)
+- A, slip for a target gap, layer given. With p = (g - 1)/(a xi) known and
+  t = g^3 p', the flux condition is linear in bb::
+
+      bb = -(g / 4) (12 + t) / (3 + t),
+
+  so bb >= 0 needs -12 <= t < -3; p0_bar = (g_out - 1) / (a xi_out).
+- B, layer for a target gap, slip given. The flux condition fixes p' from the
+  target alone, so p is a quadrature::
+
+      p(x) = p0_bar + int_x^{1/kappa} 12 (g + bb) / (g^3 (g + 4 bb)) dx',
+
+  with xi(1/kappa) = 1, i.e. p0_bar = (g_out - 1) / a, and then
+  xi = (g - 1) / (a p).
+- C, slip for a target bottom shear tau with the gap known. The bottom shear is
+  tau = 6 / (g (g + 4 bb)), so::
+
+      bb = (g / 4) (6 / (g^2 tau) - 1),
+
+  and bb >= 0 needs tau <= 6 / g^2. (The paper's printed formula for C has
+  the bracket inverted; this one returns bb = 0 for the no-slip shear 6/g^2.)
 
 Regularisation, as in the paper: a negative xi or bb is shifted up by its most
 negative value (xi additionally by a floor, since a layer needs a positive

@@ -71,8 +71,8 @@ picks it or the span film, never the 3D layer.)
 
 Command line: ``python3 -m ehd_reduced.layer_models build docs/layer-map.csv
 ehd_reduced/data/layer_map.json [--cells docs/layer-3d-cells.csv]`` (regenerate the data),
-``... table`` (the README's table), ``... choose --nu 0.49 --width 0.1 --sides free
---beta-over-kappa 0.9 --kappa 0.2``.
+``... table`` (the table of the README and of the user guide's layer models section),
+``... choose --nu 0.49 --width 0.1 --sides free --beta-over-kappa 0.9 --kappa 0.2``.
 
 numpy only; no import of the solvers (they import this module).
 """
@@ -203,6 +203,10 @@ def _check_cells(cells):
 class Layer:
     """A layer, described once: its physics and the model choice.
 
+    Every check is here (:meth:`__post_init__`); a ValueError names the option.
+
+    Parameters
+    ----------
     nu : Poisson's ratio, in [0, 0.5) (required).
     ends : the layer's ends x = +-L: "rollers" (default), "free" or "clamped".
     width : W / L, the channel's half-width over L, > 0; math.inf (default) is the 2D slit.
@@ -212,8 +216,7 @@ class Layer:
     cells : the 3D layer's (nx, ny, nz), model "layer-3d" only (default: :data:`DEFAULT_CELLS`).
     beta : max Delta / L, the layer's largest thickness over L, > 0; optional here (the front's
         calls take it as a keyword too, inverse B as the design's thickness).
-
-    Every check is here (:meth:`__post_init__`); a ValueError names the option."""
+    """
 
     nu: float
     ends: str = "rollers"
@@ -423,7 +426,8 @@ def _costs(points):
         vals = [p["ms"][name] for p in points if name in p["ms"]]
         out[name] = dict(median_ms=float(np.median(vals)) if vals else None, n=len(vals),
                          columns=list(_TIME_COLUMN.get(name, ())))
-    out["winkler"]["note"] = "not timed in the map (the paper's ODE, about 1 ms: README's bench); the cheapest by construction"
+    out["winkler"]["note"] = ("not timed in the map (the paper's ODE, about 1 ms: the bench in docs/verification.md); "
+                              "the cheapest by construction")
     out["product-span"]["note"] = ("extended_ms + extended_span_ms: the span film starts from the product solve "
                                    "(the map's extended_span_ms alone reuses the cross-sections)")
     return out
@@ -847,7 +851,7 @@ def solve_keywords(choice: Choice, layer: Layer) -> dict:
     return kw
 
 
-# ------------------------------------------------------------------------------- the README table
+# ------------------------------------------------------ the models' table (README, user guide)
 def _range(vals, fmt="{:.2g}"):
     vals = sorted(vals)
     if not vals:
@@ -869,7 +873,8 @@ def map_choices(table=None):
 
 
 def markdown_table(table=None) -> str:
-    """The README's "which model, where, expected error" table (five rows), from the table."""
+    """The "which model, where, expected error" table (five rows) of the README and of the user guide's
+    layer models section, from the table."""
     table = load_table() if table is None else table
     picks = map_choices(table)
     lines = ["| model | applies to | solve time (median in the map) | auto picks it on the map's points | "
@@ -946,7 +951,7 @@ def main(argv=None) -> int:
     b.add_argument("--cells", default=None, help="the 3D layer's cell study (docs/layer-3d-cells.csv)")
     b.add_argument("--validation", default=None,
                    help="the validation's summary.json: the references' own discretisation error")
-    sub.add_parser("table", help="print the README's table")
+    sub.add_parser("table", help="print the models' table (the README's and the user guide's)")
     c = sub.add_parser("choose", help="print the choice for one layer")
     c.add_argument("--nu", type=float, required=True)
     c.add_argument("--ends", default="rollers")

@@ -16,10 +16,10 @@ The limit, first that is set:
 
 The estimates are linear in the grid sizes (quadratic in the Chebyshev
 interval size), with per-point costs measured as the peak resident set size
-of a fresh process over sizes 1e5 to 1e7 points (:func:`measure`; the README
-gives the numbers). They are upper estimates: 1.1 to 1.8 times the measured
-peak from 1e6 points on; on small grids a fixed allowance of 16 MiB dominates
-them.
+of a fresh process over sizes 1e5 to 1e7 points (:func:`measure`; the user
+guide's memory table, docs/user-guide.md, gives the numbers). They are upper
+estimates: 1.1 to 1.8 times the measured peak from 1e6 points on; on small
+grids a fixed allowance of 16 MiB dominates them.
 
 The extended layer (``layer="extended"``: :func:`ehd_reduced.extended.solve_extended`,
 ``inverse_a_extended``, ``inverse_b_extended``) is checked the same way, with the same keyword,

@@ -80,8 +80,11 @@ def frozen_guess(x, xi, bb, *, a, p0_bar, x_out):
 
 
 def uniform_slip_potential(g, bb):
-    """Phi(g) = int g^3 (g + 4 bb) / (g + bb) dg
-             = g^4/4 + bb g^3 - (3/2) bb^2 g^2 + 3 bb^3 g - 3 bb^4 ln(g + bb).
+    """The potential of the uniform layer with constant slip::
+
+        Phi(g) = int g^3 (g + 4 bb) / (g + bb) dg
+               = g^4/4 + bb g^3 - (3/2) bb^2 g^2 + 3 bb^3 g - 3 bb^4 ln(g + bb).
+
     For xi = 1 and constant bb the ODE reads dPhi(g)/dx = -12 a."""
     g = np.asarray(g, dtype=float)
     return g**4 / 4 + bb * g**3 - 1.5 * bb**2 * g**2 + 3 * bb**3 * g - 3 * bb**4 * np.log(g + bb)

@@ -14,7 +14,16 @@ Directives (in a MyST Markdown page, as ```` ```{ehd-table} NAME ```` fences):
     * ``validation-summary``: the reduced models against the 3D references per scene, from
       ``validation/summary.json``;
     * ``design-summary``: the designs against the 3D reference, from
-      ``validation/design/*/design.json``.
+      ``validation/design/*/design.json``;
+    * ``memory``: the reduced solvers' memory estimates (computed by ``ehd_reduced.memory`` at
+      build time) against their measured peaks, from ``docs/records/memory.json``;
+    * ``reduced-bench``, ``layer-model-cost``: the reduced solvers' work-precision benchmark
+      and the layer models' solve times, from ``docs/records/reduced-bench.json``;
+    * ``bench3d-ns``, ``bench3d-film``: the 3D reference's cost per level and layer solver, from
+      ``docs/records/bench3d-ns.json`` and ``docs/records/bench3d-film.json``.
+
+    Each measured table ends with its record's provenance (command, date, machine, load); the
+    records are made by ``python3 docs/records/record.py NAME``.
 
 ``<!-- ehd-modules: PACKAGE [first: NAME ...] -->`` (a line of its own)
     Replaced, before the page is parsed, by a section and an ``automodule`` (members) for every
@@ -123,7 +132,106 @@ def table_design_summary():
     return "\n".join(out) + "\n"
 
 
+# ------------------------------------------------------------------ measurement records (docs/records)
+def _record(name):
+    return json.loads((ROOT / "docs" / "records" / f"{name}.json").read_text())
+
+
+def _provenance(name, rec) -> str:
+    """Where a table's numbers come from: the record, its command, date, machine and load."""
+    m = rec.get("machine") or {}
+    where = ", ".join(filter(None, [m.get("cpu"), f"{m['cores']} cores" if m.get("cores") else None,
+                                    f"{m['memory_gb']:.0f} GB" if m.get("memory_gb") else None]))
+    load = rec.get("load_before")
+    load_text = "" if not load else f", load average {load[0]:.1f} when it started"
+    took = rec.get("seconds")
+    took_text = "" if took is None else f" in {took:.0f} s"
+    remake = f"python3 docs/records/record.py {name}"
+    again = "" if rec["command"] == remake else f"; `{remake}` makes it again"
+    return (f"(Read from `docs/records/{name}.json` when these pages were built: made by `{rec['command']}` "
+            f"on {rec['date'][:10]}{took_text}, on {where or 'an unnamed machine'}{load_text}{again}.)")
+
+
+def _memory_estimate(row):
+    from ehd_reduced import memory
+    if row.get("problem"):
+        return memory.estimate_inverse(row["problem"], row["n"])
+    return memory.estimate_solve(row["n"], row.get("solver") or row["method"])
+
+
+def _memory_ratios(rec, min_points=10**6):
+    return [_memory_estimate(r) / max(r["measured"], 1.0) for r in rec["result"] if r["n"] >= min_points]
+
+
+def table_memory():
+    from ehd_reduced import memory
+    rec = _record("memory")
+    out = ["| problem | points | estimate (MB) | measured (MB) | estimate / measured |", "|---|---:|---:|---:|---:|"]
+    for r in rec["result"]:
+        what = {"A": "`inverse_a`", "B": "`inverse_b`", "C": "`inverse_c`"}.get(r.get("problem"),
+                                                                                f"`solve`, {r.get('solver') or r['method']}")
+        est = _memory_estimate(r)
+        out.append(f"| {what} | {r['n']:.0e} | {est / 1e6:.0f} | {r['measured'] / 1e6:.0f} | "
+                   f"{est / max(r['measured'], 1.0):.2f} |".replace("e+0", "e"))
+    ratios = _memory_ratios(rec)
+    out += ["", f"The estimates are computed by `ehd_reduced.memory` (`estimate_solve`, `estimate_inverse`) when "
+                f"these pages are built; the measured peaks (`ehd_reduced.memory.measure`) are a record. From 1e6 "
+                f"points on the estimate is {min(ratios):.2f} to {max(ratios):.2f} times the measured peak; below, "
+                f"a fixed allowance of {memory.FIXED / 2**20:.0f} MiB "
+                f"dominates it.", "", _provenance("memory", rec)]
+    return "\n".join(out) + "\n"
+
+
+def table_reduced_bench():
+    rec = _record("reduced-bench")
+    rows = rec["result"]["rows"]
+    out = ["| problem | method | setting | nodes | max rel. error | time (ms) |", "|---|---|---|---:|---:|---:|"]
+    for r in rows:
+        out.append(f"| {r['problem']} | {r['method']} | {r['setting']} | {r['nodes']} | {r['error']:.2e} | "
+                   f"{r['time_s'] * 1e3:.2f} |")
+    out += ["", "| summary | value |", "|---|---|"]
+    acc, speed = [], []
+    for pname in dict.fromkeys(r["problem"] for r in rows):
+        fd = next(r for r in rows if r["problem"] == pname and r["setting"] == "n=1001")
+        au = next(r for r in rows if r["problem"] == pname and r["setting"] == "rtol=1e-08")
+        acc.append(fd["error"] / max(au["error"], 1e-300))
+        speed.append(au["time_s"] / fd["time_s"])
+        out.append(f"| {pname}: auto (rtol 1e-8) vs fd-newton n=1001 | error {au['error']:.1e} vs {fd['error']:.1e} "
+                   f"({acc[-1]:.0e}x smaller), time {au['time_s'] * 1e3:.2f} vs {fd['time_s'] * 1e3:.2f} ms |")
+    out.append(f"| 100-point pressure-drop curve (fig4b, profiled; the case design cached) | "
+               f"{rec['result']['pressure_drop_curve_s']:.3f} s |")
+    finest = max(r["nodes"] for r in rows if r["method"] == "fd-newton")
+    fine_err = [r["error"] for r in rows if r["method"] == "fd-newton" and r["nodes"] == finest]
+    out += ["", f"On this record `auto` at rtol 1e-8 is {min(acc):.0e} to {max(acc):.0e} times more accurate than the "
+                f"paper's scheme at n = 1001, in {min(speed):.2f} to {max(speed):.2f} of its time; the paper's scheme "
+                f"reaches {min(fine_err):.0e} to {max(fine_err):.0e} at n = {finest}.".replace("e-0", "e-").replace("e+0", "e+"),
+            "", _provenance("reduced-bench", rec)]
+    return "\n".join(out) + "\n"
+
+
+def table_layer_model_cost():
+    from ehd_reduced import bench
+    rec = _record("reduced-bench")
+    rows = [dict(r, width=math.inf if r["width"] == "inf" else r["width"]) for r in rec["result"]["layer_models"]]
+    return bench.format_layer_table(rows) + "\n\n" + _provenance("reduced-bench", rec) + "\n"
+
+
+def _table_bench3d(name):
+    from ehd3d import bench
+    rec = _record(name)
+    lines = bench.table(rec["result"], "")
+    text = "\n".join(lines.splitlines()[2:])  # without its "scene ..." line: the page names the scene
+    levels = list(dict.fromkeys(r["level"] for r in rec["result"]))
+    return (text + f"\n\n(Levels {', '.join(levels)}: \"gap vs finest\" is against the {levels[-1]} level's "
+            f"direct run.)\n\n" + _provenance(name, rec) + "\n")
+
+
 TABLES = {
+    "memory": table_memory,
+    "reduced-bench": table_reduced_bench,
+    "layer-model-cost": table_layer_model_cost,
+    "bench3d-ns": lambda: _table_bench3d("bench3d-ns"),
+    "bench3d-film": lambda: _table_bench3d("bench3d-film"),
     "device-schema": table_device_schema,
     "layer-models": table_layer_models,
     "layer-map": table_layer_map,
@@ -150,7 +258,12 @@ class TableDirective(_MarkdownDirective):
             raise self.error(f"ehd-table: unknown table {name!r}; known: {', '.join(TABLES)}")
         for dep in {"layer-map": ["docs/layer-map.csv"], "validation-summary": ["validation/summary.json"],
                     "layer-models": ["ehd_reduced/data/layer_map.json"],
-                    "device-schema": ["ehd_reduced/device.py"]}.get(name, []):
+                    "device-schema": ["ehd_reduced/device.py"],
+                    "memory": ["docs/records/memory.json", "ehd_reduced/memory.py"],
+                    "reduced-bench": ["docs/records/reduced-bench.json"],
+                    "layer-model-cost": ["docs/records/reduced-bench.json"],
+                    "bench3d-ns": ["docs/records/bench3d-ns.json"],
+                    "bench3d-film": ["docs/records/bench3d-film.json"]}.get(name, []):
             self.env.note_dependency(str(ROOT / dep))
         return self.parse_markdown(TABLES[name]())
 
