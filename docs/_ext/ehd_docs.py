@@ -132,6 +132,30 @@ def table_design_summary():
     return "\n".join(out) + "\n"
 
 
+def table_device_matrix():
+    import csv
+    path = ROOT / "validation" / "device-matrix.csv"
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    out = ["| device (change from the base) | outcome | model | expected error | design (s) | target error "
+           "| round trip | layer (mm) |", "|---|---|---|---:|---:|---:|---:|---|"]
+    for r in rows:
+        if r["outcome"] != "designed":
+            msg = r["message"].split(": ", 1)[-1].replace("|", "\\|")
+            out.append(f"| {r['device']} | refused ({r['outcome']}): {msg[:140]} | | | | | | |")
+            continue
+        exp = r["expected_error"]
+        out.append(f"| {r['device']} | designed{' (' + r['warnings'] + ')' if r['warnings'] else ''} | {r['model']} | "
+                   f"{_pct(float(exp)) if exp else '–'} | {float(r['design_s']):.2f} | "
+                   f"{_pct(float(r['target_error']), 2)} | {_pct(float(r['round_trip']), 2)} | "
+                   f"{float(r['min_thickness_mm']):.3g}-{float(r['max_thickness_mm']):.3g} |")
+    out += ["", "(Read from `validation/device-matrix.csv` when these pages were built; made by "
+                "`python3 -m ehd_reduced.device_matrix --csv validation/device-matrix.csv`, medians of 3 designs; "
+                "target error: max |height - target| / max target of the design; round trip: the same of "
+                "`predict` on the design's layer.csv.)"]
+    return "\n".join(out) + "\n"
+
+
 # ------------------------------------------------------------------ measurement records (docs/records)
 def _record(name):
     return json.loads((ROOT / "docs" / "records" / f"{name}.json").read_text())
@@ -237,6 +261,7 @@ TABLES = {
     "layer-map": table_layer_map,
     "validation-summary": table_validation_summary,
     "design-summary": table_design_summary,
+    "device-matrix": table_device_matrix,
 }
 
 
