@@ -586,7 +586,7 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, exts=(None, No
     info["gap_max_3d"] = float(gm.max())
     ge = model(ext, "gap_extended", "gap_difference_extended")
     gs = model(ext_span, "gap_extended_span", "gap_difference_extended_span")
-    model(ext_3d, "gap_extended_3d", "gap_difference_extended_3d")
+    g3 = model(ext_3d, "gap_extended_3d", "gap_difference_extended_3d")
     auto = info.get("reduced_auto") or {}
     if auto.get("column") in cols:  # the auto pick's actual difference from this reference
         g = vals[cols.index(auto["column"])]
@@ -617,7 +617,7 @@ def _write_outputs(scene, pb, result, red, out: Path, info, comm, exts=(None, No
         _write_fields(pb, out, comm)
     if scene.output.png:
         on_root(comm, _writing, out / "gap.png", _gap_png, out / "gap.png", xm, gm, gr, scene, info, ge,
-                None if target is None else gt, gs)
+                None if target is None else gt, gs, g3)
         agreed(comm, _writing, out / "layer.png", _layer_png, pb, out / "layer.png", comm)  # gathers; rank 0 draws
 
 
@@ -719,37 +719,47 @@ def _nodal(msh, f):
     return vals
 
 
-def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None, gt=None, gs=None):
+def _model_label(scene, column, info) -> str:
+    """A reduced curve's name in the plots: the ehd_reduced.layer_models model of its column for
+    this scene's layer (plane-strain or product for gap_extended), and auto's pick marked."""
+    from ehd_reduced import layer_models as lm
+    cls = "slit" if scene.dimension == 2 else (scene.boundary.layer_sides or "free")
+    names = [n for n, m in lm.MODELS.items() if m.gap_column == column and cls in m.applies] or [column]
+    auto = info.get("reduced_auto") or {}
+    text = "reduced model: " + " / ".join(names) + (" (the paper's)" if names == ["winkler"] else "")
+    if auto.get("model") in names and auto.get("expected_error") is not None:
+        text += f", auto's pick (expected {100 * auto['expected_error']:.2g} %)"
+    return text
+
+
+def _gap_png(path: Path, xm, gm, gr, scene, info, ge=None, gt=None, gs=None, g3=None):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    fig = Figure(figsize=(7.0, 4.6))
+    fig = Figure(figsize=(7.0, 4.8))
     FigureCanvasAgg(fig)
     ax, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw=dict(height_ratios=[3, 1]))
     label3 = ("2D reference" if scene.dimension == 2 else "3D reference (z = 0)") + f", {info['fluid_model']}"
     ax.plot(xm, gm, "o-", ms=3, label=label3)
-    ax.plot(xm, gr, "k--", label="reduced model (Winkler layer, the paper's)")
-    if ge is not None:
-        ax.plot(xm, ge, "C2-", lw=1.2, label="reduced model, extended layer")
-    if gs is not None:
-        ax.plot(xm, gs, "C1-", lw=1.0, label="reduced model, extended layer, span film")
+    curves = [(gr, "gap_reduced", "k", "--"), (ge, "gap_extended", "C2", "-"), (gs, "gap_extended_span", "C1", "-"),
+              (g3, "gap_extended_3d", "C4", "-")]
+    curves = [(g, _model_label(scene, c, info), col, ls) for g, c, col, ls in curves if g is not None]
+    for g, label, col, ls in curves:
+        ax.plot(xm, g, color=col, ls=ls, lw=1.2, label=label)
     if gt is not None:
         ax.plot(xm, gt, "-", color="0.5", lw=3, alpha=0.4, label="target (the layer's design)")
     ax.axhline(1.0, color="0.7", lw=0.8)
     ax.set_ylabel("gap  $1 - \\phi_0 h/\\gamma$")
-    ax.legend()
+    ax.legend(fontsize=7)
     sf = Path(info["scene_file"])
     name = sf.parent.name if sf.stem == "scene" and sf.parent.name else sf.stem  # ehd3d design's DIR/scene.toml
     ax.set_title(f"{name}, level {info['level']}: max |difference| "
                  f"{info['gap_difference']['max']:.2e}")
-    ax2.plot(xm, gm - gr, "k.-", ms=3, label="reference - Winkler")
-    if ge is not None:
-        ax2.plot(xm, gm - ge, "C2.-", ms=3, label="reference - extended")
-    if gs is not None:
-        ax2.plot(xm, gm - gs, "C1.-", ms=3, label="reference - extended, span film")
+    for g, label, col, _ in curves:
+        ax2.plot(xm, gm - g, ".-", color=col, ms=3, label="reference - " + label.split(": ", 1)[1].split(",")[0])
     if gt is not None:
         ax2.plot(xm, gm - gt, ".-", color="0.5", ms=3, label="reference - target")
-    if ge is not None or gt is not None:
-        ax2.legend(fontsize=7)
+    if len(curves) > 1 or gt is not None:
+        ax2.legend(fontsize=6)
     ax2.set_ylabel("difference")
     ax2.set_xlabel("x = x*/(kappa L)")
     ax2.axhline(0.0, color="0.7", lw=0.8)
