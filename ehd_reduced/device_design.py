@@ -45,7 +45,12 @@ from .errors import InfeasibleTargetError
 __all__ = ["DeviceResult", "design", "predict", "read_layer_csv", "write", "POST_CHECKS"]
 
 #: the checks after the solve: warning and error limits
-POST_CHECKS = {"strain": (0.1, 0.3), "aspect": (0.1, 0.3)}
+POST_CHECKS = {"strain": (0.1, 0.3), "aspect": (0.1, 0.3), "load": (0.18, 1.8)}
+#: the load check's estimates, % of the max height per unit of its value Lambda = (max p / G) x (max
+#: deflection / max height): against a finite-strain (neo-Hookean) layer, and the 3D reference's
+#: difference (its layer linear, its load on the deformed surface); fits over three devices (nu 0.49,
+#: clamped sides, Delta / W 0.5, Lambda 0.04-0.51) by a helper session on 2026-12-18
+LOAD_FINITE_STRAIN, LOAD_3D_REFERENCE = 2.8, 6.0
 #: points of the model's grid (x in [-1/kappa, 1/kappa])
 N_POINTS = 1001
 
@@ -142,7 +147,7 @@ def _grid(dev, n=None):
     return np.linspace(-1.0 / k, 1.0 / k, N_POINTS if n is None else n)
 
 
-def _post_checks(dev, x, thickness_m, height_m):
+def _post_checks(dev, x, thickness_m, height_m, pressure_Pa=None):
     out = []
     strain = np.abs(height_m - dev.H) / thickness_m
     i = int(np.argmax(strain))
@@ -155,6 +160,18 @@ def _post_checks(dev, x, thickness_m, height_m):
     out.append(_check("aspect", float(aspect[j]), dev.x_inlet(x[j]),
                       "deformed height over x_c (length / 10) max h / x_c",
                       "lubrication needs a slender channel: a lower target height or a longer channel"))
+    if pressure_Pa is not None:
+        p = np.asarray(pressure_Pa, dtype=float) * np.ones_like(height_m)
+        k = int(np.argmax(p))
+        lam = float(p[k] / dev.G * np.abs(height_m - dev.H).max() / np.abs(height_m).max())
+        out.append(_check("load", lam, dev.x_inlet(x[k]),
+                          f"load level (max p / G = {p[k] / dev.G:.3g}) x (max deflection / max height)",
+                          "linear elasticity under a load of the order of the shear modulus: finite deformation "
+                          f"moves the height by about {LOAD_FINITE_STRAIN * lam:.2g} % of the max height (a "
+                          f"neo-Hookean layer), and the 3D reference, whose layer is linear and loaded on its "
+                          f"deformed surface, differs from this model by about {LOAD_3D_REFERENCE * lam:.2g} % "
+                          "(estimates from three devices with nu 0.49): a stiffer material (the design then "
+                          "thickens the layer) or a lower flow rate lowers it"))
     return out
 
 
@@ -607,7 +624,8 @@ def design(dev: Device, *, accept=(), tol=None, layer_model="auto", n_points=Non
                  f"target, the layer cut to the bounds {100 * bounded['rms_start']:.2g} %): {text}",)
         checks.append(Check("layer_bounds", float(np.abs(height - target).max() / np.abs(target).max()), des.tol,
                             "error", notes[0] + ("; " + "; ".join(misses) if misses else ""), accepted=True))
-    checks += _post_checks(dev, x, thickness, height)
+    p_grid = (np.asarray((r if bounded is not None else fwd).p, dtype=float)) * P
+    checks += _post_checks(dev, x, thickness, height, p_grid)
     errors = [c for c in checks if c.severity == "error" and not c.accepted and c.name not in accept]
     if errors:
         raise DeviceCheckError("; ".join(f"{dev.source}: {c.message}" for c in errors))
@@ -666,7 +684,7 @@ def predict(dev: Device, layer_csv=None, *, accept=(), layer_model="auto") -> De
                     p0_bar=dev.p0 / P, x=x, beta=b, layer=dev.layer(layer_model))
     height = np.asarray(r.gap) * dev.H
     target = dev.target_gap(x) * dev.H * np.ones_like(x) if dev.has_target else None
-    checks = _post_checks(dev, x, thickness, height)
+    checks = _post_checks(dev, x, thickness, height, np.asarray(r.p, dtype=float) * P)
     bounds, _ = _bounds_violation(dev, x_m, thickness)
     if bounds:
         checks.append(Check("layer_bounds", float(thickness.max()), dev.max_thickness or math.inf, "warning",
