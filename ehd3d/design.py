@@ -597,12 +597,13 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=None,
                                 run=str(Path("iterations") / where.name / "run")))
             log(f"ehd3d design: iteration {k}: max |gap - target| / max target = {err:.3g} ({lvl})")
             if check:
-                bound = plan.reduced.choice.bound
+                bound, level_error = _check_bound(plan, lvl)
                 if bound is None or not err <= bound:
                     error = (f"--check: the reduced design misses the target by {err:.3g} x max target in 3D "
                              f"({lvl} level), " + ("and the reduced model states no bound" if bound is None else
                                                    f"more than its model's stated bound {bound:.3g} (expected "
-                                                   f"{plan.reduced.choice.expected_error:.3g})")
+                                                   f"{plan.reduced.choice.expected_error:.3g}, the {lvl} level's own "
+                                                   f"error up to {level_error:.3g})")
                              + ": design without --check to correct it against the 3D reference")
                 break
             if err <= plan.tolerance:
@@ -644,8 +645,13 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=None,
                       "case's target", fluid_model=plan.fluid_model, system=_system_record(plan.scene))
         if check and states:
             c = plan.reduced.choice
+            bound, level_error = _check_bound(plan, states[0]["level"])
             record["check"] = dict(level=states[0]["level"], error_3d=states[0]["err"], expected_error=c.expected_error,
-                                   bound=c.bound, within_bound=converged)
+                                   level_error=level_error, bound=bound, within_bound=converged,
+                                   note="bound: the model's expected error against the map's references plus the "
+                                        "level's own discretisation error (validation/summary.json: the largest "
+                                        "max |gap_level - gap_ext| / max gap_ext of the validation's scenes of "
+                                        "this dimension)")
         if converged:
             _, d_mm, p0 = _profile(plan, final["layer"])
             record.update(p0_Pa=p0, beta=float(final["layer"].thick.max()), max_thickness_mm=float(d_mm.max()),
@@ -658,7 +664,7 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=None,
             out.commit()
         if converged and check:
             log(f"ehd3d design --check: the reduced design's 3D error {final['err']:.3g} ({final['level']} level) is "
-                f"within its model's stated bound {plan.reduced.choice.bound:.3g}; wrote {out.target}")
+                f"within its model's stated bound {record['check']['bound']:.3g}; wrote {out.target}")
         elif converged:
             log(f"ehd3d design: met {plan.tolerance:g} on the {plan.confirm_level} level (error "
                 f"{record['final_error']:.3g}) in {len(history)} iterations, {record['wall_time_s']:.0f} s; wrote "
@@ -668,6 +674,26 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=None,
             log("ehd3d design: " + (f"the previous result in {out.target} is left as it was" if out.previous else
                                     f"the failed design's record is {Path(out.target) / 'design.json'}"))
         return record
+
+
+def _check_bound(plan: Plan, level: str):
+    """(bound, level error) of ``--check`` on ``level``: the reduced model's expected error plus
+    the level's own discretisation error, the largest max |gap_level - gap_ext| / max gap_ext
+    over the validation's scenes of this dimension (validation/summary.json, Richardson
+    extrapolation of three levels); (None, None) where the model states no error or the
+    validation is missing."""
+    import json
+    c = plan.reduced.choice
+    path = Path(__file__).resolve().parents[1] / "validation" / "summary.json"
+    if c.expected_error is None or not path.exists():
+        return None, None
+    errs = [r["level_errors"][level] / max(abs(g) for g in r["gap_ext"])
+            for r in json.loads(path.read_text())["results"]
+            if "gap_ext" in r and level in r.get("level_errors", {})
+            and r["scene"].endswith("-2d") == (plan.scene.dimension == 2)]
+    if not errs:
+        return None, None
+    return c.expected_error + max(errs), max(errs)
 
 
 #: the earlier solves of a level that the manifold mapping uses

@@ -45,12 +45,17 @@ from .errors import InfeasibleTargetError
 __all__ = ["DeviceResult", "design", "predict", "read_layer_csv", "write", "POST_CHECKS"]
 
 #: the checks after the solve: warning and error limits
-POST_CHECKS = {"strain": (0.1, 0.3), "aspect": (0.1, 0.3), "load": (0.18, 1.8)}
-#: the load check's estimates, % of the max height per unit of its value Lambda = (max p / G) x (max
-#: deflection / max height): against a finite-strain (neo-Hookean) layer, and the 3D reference's
-#: difference (its layer linear, its load on the deformed surface); fits over three devices (nu 0.49,
-#: clamped sides, Delta / W 0.5, Lambda 0.04-0.51) by a helper session on 2026-12-18
-LOAD_FINITE_STRAIN, LOAD_3D_REFERENCE = 2.8, 6.0
+POST_CHECKS = {"strain": (0.1, 0.3), "aspect": (0.1, 0.3), "load": (0.23, 1.8)}
+#: the load check (Lambda = (max p / G) x (max deflection / max height)): the layer map's references
+#: reach Lambda 0.23 (its warning limit: beyond it the models' expected errors are extrapolated in
+#: the load); what was measured beyond it, 3D reference against the reduced design (2026-12-18,
+#: ehd3d design --check and a helper session's runs; the 3D layer is linear, its load on the deformed
+#: surface, so the difference grows with the load)
+LOAD_MEASURED = ("at nu 0.49 (clamped sides, a layer half as thick as the half-width) the 3D reference "
+                 "differed from the 3D-layer model by 0.17 % at Lambda 0.04 and 3.0 % at Lambda 0.51 (0.83 % "
+                 "expected); at nu 0.45 by 0.19-0.51 % at Lambda 0.07-0.77 (six devices from the slit to W = L, "
+                 "at the 3D coarse level), the slit's 0.43 % at Lambda 0.33 on the 2D fine level where 0.039 % "
+                 "was expected")
 #: points of the model's grid (x in [-1/kappa, 1/kappa])
 N_POINTS = 1001
 
@@ -166,12 +171,10 @@ def _post_checks(dev, x, thickness_m, height_m, pressure_Pa=None):
         lam = float(p[k] / dev.G * np.abs(height_m - dev.H).max() / np.abs(height_m).max())
         out.append(_check("load", lam, dev.x_inlet(x[k]),
                           f"load level (max p / G = {p[k] / dev.G:.3g}) x (max deflection / max height)",
-                          "linear elasticity under a load of the order of the shear modulus: finite deformation "
-                          f"moves the height by about {LOAD_FINITE_STRAIN * lam:.2g} % of the max height (a "
-                          f"neo-Hookean layer), and the 3D reference, whose layer is linear and loaded on its "
-                          f"deformed surface, differs from this model by about {LOAD_3D_REFERENCE * lam:.2g} % "
-                          "(estimates from three devices with nu 0.49): a stiffer material (the design then "
-                          "thickens the layer) or a lower flow rate lowers it"))
+                          "beyond the layer map's references (up to 0.23): the layer is linear elastic under a load "
+                          "of the order of its shear modulus, and the model's expected error is extrapolated in the "
+                          f"load ({LOAD_MEASURED}); a stiffer material (the design then thickens the layer) or a "
+                          "lower flow rate lowers it; check the design in 3D (ehd3d design --check)"))
     return out
 
 

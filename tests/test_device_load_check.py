@@ -27,5 +27,5 @@ def test_the_load_level_is_the_design_s_own_and_warns_above_its_limit(name, E, n
     assert load[0].value == pytest.approx(want, rel=1e-9)
     assert load[0].severity == severity
     if severity == "warning":
-        assert "load level" in load[0].message and "finite deformation" in load[0].message
+        assert "load level" in load[0].message and "beyond the layer map's references" in load[0].message
         assert load[0].message in dd.design(dev, layer_model="winkler").record()["warnings"]
