@@ -45,7 +45,13 @@ from .errors import InfeasibleTargetError
 __all__ = ["DeviceResult", "design", "predict", "read_layer_csv", "write", "POST_CHECKS"]
 
 #: the checks after the solve: warning and error limits
-POST_CHECKS = {"strain": (0.1, 0.3), "aspect": (0.1, 0.3), "load": (0.23, 1.8)}
+POST_CHECKS = {"strain": (0.1, 0.3), "aspect": (0.02, 0.3), "load": (0.23, 1.8)}
+#: the aspect check: the thin-film (lubrication) model's own error grows with max h / x_c; the layer
+#: map's references are at about 0.003, where it is negligible; measured beyond (2026-12-18, ehd3d
+#: design --check of a slit device, plane-strain layer, 2D Navier-Stokes at the fine level, the same
+#: with E x 5: the load does not change it)
+ASPECT_MEASURED = ("0.17 % of the max height at 0.026 and 0.43 % at 0.053 (a slit device, 2D Navier-Stokes "
+                   "at the fine level, against 0.039 % expected from the layer model)")
 #: the load check (Lambda = (max p / G) x (max deflection / max height)): the layer map's references
 #: reach Lambda 0.23 (its warning limit: beyond it the models' expected errors are extrapolated in
 #: the load); what was measured beyond it, 3D reference against the reduced design (2026-12-18,
@@ -164,7 +170,10 @@ def _post_checks(dev, x, thickness_m, height_m, pressure_Pa=None):
     j = int(np.argmax(aspect))
     out.append(_check("aspect", float(aspect[j]), dev.x_inlet(x[j]),
                       "deformed height over x_c (length / 10) max h / x_c",
-                      "lubrication needs a slender channel: a lower target height or a longer channel"))
+                      "lubrication needs a slender channel; its own error, which the layer models' expected errors "
+                      f"leave out, grows with this ratio: {ASPECT_MEASURED}; a lower target height or a longer "
+                      "channel lowers it, or check the design in 3D (ehd3d design --check) and correct it there "
+                      "(ehd3d design)"))
     if pressure_Pa is not None:
         p = np.asarray(pressure_Pa, dtype=float) * np.ones_like(height_m)
         k = int(np.argmax(p))
