@@ -377,13 +377,17 @@ def _start(plan: Plan) -> Layer:
 
 def _floored(plan: Plan, thick: np.ndarray) -> np.ndarray:
     """The layer with the mesh's thin-spot floor applied (what the 3D solve meshes) and, for a
-    device file, cut to its manufacturing bounds (min_thickness, max_thickness: every layer the
-    loop tries and the design it gives are within them; its max_slope is not enforced here)."""
+    device file, within its manufacturing bounds (min_thickness, max_thickness, max_slope:
+    ehd_reduced.device_design.feasible_layer): every layer the loop tries and the design it gives
+    are within them."""
     thick = np.maximum(thick, plan.scene.mesh.thin_floor * thick.max())
     dev = plan.scene.case.device
-    if dev is not None and (dev.min_thickness is not None or dev.max_thickness is not None):
-        L = plan.scene.L
-        thick = np.clip(thick, (dev.min_thickness or 0.0) / L, (dev.max_thickness or math.inf) / L)
+    if dev is not None and (dev.min_thickness is not None or dev.max_thickness is not None
+                            or dev.max_slope is not None):
+        from ehd_reduced.device_design import feasible_layer
+        L = plan.scene.L  # thick is Delta / L on the grid x* / L = x kappa
+        thick = feasible_layer(thick, plan.x * plan.scene.kappa, (dev.min_thickness or 0.0) / L,
+                               (dev.max_thickness or math.inf) / L, dev.max_slope)
     return thick
 
 

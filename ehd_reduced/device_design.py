@@ -42,7 +42,7 @@ from . import front
 from .device import Check, Device, DeviceCheckError
 from .errors import InfeasibleTargetError
 
-__all__ = ["DeviceResult", "design", "predict", "read_layer_csv", "write", "POST_CHECKS"]
+__all__ = ["DeviceResult", "design", "feasible_layer", "predict", "read_layer_csv", "write", "POST_CHECKS"]
 
 #: the checks after the solve: warning and error limits
 POST_CHECKS = {"strain": (0.1, 0.3), "aspect": (0.02, 0.3), "load": (0.23, 1.8)}
@@ -271,6 +271,13 @@ def _limits(dev, thickness_m):
     hi = dev.max_thickness if dev.max_thickness is not None else math.inf
     lo = dev.min_thickness if dev.min_thickness is not None else 1e-3 * float(min(hi, thickness_m.max()))
     return lo, hi, dev.max_slope
+
+
+def feasible_layer(thickness, x, lo=0.0, hi=math.inf, max_slope=None) -> np.ndarray:
+    """The layer within the manufacturing bounds: ``thickness`` (any length unit, on the
+    increasing grid ``x`` in the same unit) cut to [lo, hi] and, with ``max_slope``, lowered to the
+    largest layer below it whose |d thickness / dx| is at most max_slope (:func:`_project`)."""
+    return _project(np.asarray(thickness, dtype=float), np.asarray(x, dtype=float), lo, hi, max_slope)[0]
 
 
 def _project(u, x_m, lo, hi, slope):

@@ -142,3 +142,23 @@ def test_the_loop_s_layers_keep_the_device_s_manufacturing_bounds(tmp_path):
     assert layer.thick.max() * L_mm <= 2.5 * (1 + 1e-12)
     nxt = _correct(plan, layer.reduced_gap * 1.02, layer, "coarse")
     assert nxt.thick.max() * L_mm <= 2.5 * (1 + 1e-12)
+
+
+def test_the_loop_s_layers_keep_the_device_s_steepest_slope(tmp_path):
+    """max_slope below the reduced design's steepest (the paper's slit design: about 0.7 near its
+    transition): the loop's layers are no steeper, measured here between grid points in mm."""
+    from ehd3d.design import _correct, _start, _profile
+    base = _start(_plan(SLIT, level="coarse"))
+    x_mm, d_mm, _ = _profile(_plan(SLIT, level="coarse"), base)
+    steepest = float(np.abs(np.diff(d_mm) / np.diff(x_mm)).max())
+    limit = 0.5 * steepest
+    text = SLIT.read_text(encoding="utf-8").replace('outlet_thickness = "1 mm"',
+                                                    f'outlet_thickness = "1 mm"\nmax_slope = {limit!r}')
+    dev = tmp_path / "sloped.toml"
+    dev.write_text(text, encoding="utf-8")
+    plan = _plan(dev, level="coarse")
+    first = _start(plan)
+    nxt = _correct(plan, first.reduced_gap * 1.02, first, "coarse")
+    for layer in (first, nxt):
+        x_mm, d_mm, _ = _profile(plan, layer)
+        assert float(np.abs(np.diff(d_mm) / np.diff(x_mm)).max()) <= limit * (1 + 1e-9)
