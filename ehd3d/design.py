@@ -78,6 +78,7 @@ class Plan:
     memory_limit_gb: float | None
     x: np.ndarray = field(repr=False)  # the reduced grid
     controls: dict = field(repr=False)  # level -> its x nodes, reduced x: the fit's control points there
+    level_note: str | None = None  # why these levels (a device design's, from its tolerance: device_level)
 
     @property
     def L_mm(self) -> float:
@@ -278,6 +279,9 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
     if scene.target() is None:
         raise ValueError(f"{scene_path}: [case] target: case {scene.case.name!r} is a forward case without a target "
                          f"gap; give one with --target FORMULA")
+    level_note = None
+    if level is None and device:  # the level from the requested accuracy (the tolerance)
+        level, level_note = device_level(scene.dimension, tolerance)
     level = level or scene.mesh.level
     if level not in LEVELS:
         raise ValueError(f"--level must be one of {', '.join(LEVELS)}; got {level!r}")
@@ -310,7 +314,7 @@ def _check_options(scene_path, target, level, tolerance, max_iterations, fluid_m
                 target_text=target, loop_level=level, confirm_level=confirm, tolerance=float(tolerance),
                 max_iterations=max_iterations, fluid_model=scene.fluid.model, reduced=reduced,
                 width_mm=float(width_mm), memory_limit_gb=memory_limit_gb,
-                x=np.linspace(-1.0 / scene.kappa, 1.0 / scene.kappa, 1001), controls=controls)
+                x=np.linspace(-1.0 / scene.kappa, 1.0 / scene.kappa, 1001), controls=controls, level_note=level_note)
 
 
 # ------------------------------------------------------------------ the reduced model
@@ -551,6 +555,8 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=None,
     # the directory as it was (the build directory beside it is removed)
     with output_dir(comm, out_dir, "ehd3d design", code=2) as out:
         log(f"ehd3d design: {Path(plan.scene_file).name}: reduced model {plan.model_note}")
+        if plan.level_note:
+            log(f"ehd3d design: levels: loop {plan.loop_level}, {plan.level_note}")
         t0 = time.perf_counter()
         layer = on_root(comm, _start, plan, code=2, catch=(ValueError, RuntimeError))
         t_reduced = time.perf_counter() - t0
@@ -638,6 +644,7 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=None,
         record = dict(converged=converged, error=error, iterations=len(history),
                       final_error=final["err"] if converged else None,
                       tolerance=plan.tolerance, loop_level=plan.loop_level, confirm_level=plan.confirm_level,
+                      level_note=plan.level_note,
                       errors_by_level={lv: min((s["err"] for s in states if s["level"] == lv), default=None)
                                        for lv in (plan.loop_level, plan.confirm_level)},
                       reduced_model=dict(plan.reduced.record(), design_time_s=t_reduced,
@@ -680,24 +687,57 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=None,
         return record
 
 
+def level_errors(dimension: int) -> dict:
+    """Per mesh level, the largest max |gap_level - gap_ext| / max gap_ext of the validation's
+    scenes of this dimension (validation/summary.json: the Richardson extrapolation of three
+    levels); {} without the validation."""
+    import json
+    path = Path(__file__).resolve().parents[1] / "validation" / "summary.json"
+    if not path.exists():
+        return {}
+    out = {}
+    for r in json.loads(path.read_text())["results"]:
+        if "gap_ext" not in r or r["scene"].endswith("-2d") != (dimension == 2):
+            continue
+        scale = max(abs(g) for g in r["gap_ext"])
+        for lv, e in r.get("level_errors", {}).items():
+            out[lv] = max(out.get(lv, 0.0), e / scale)
+    return out
+
+
+#: the confirmation level's discretisation error a device design accepts, as a fraction of its tolerance
+LEVEL_SHARE = 0.5
+
+
+def device_level(dimension: int, tolerance: float):
+    """(loop level, why) of a device design: the coarsest confirmation level whose discretisation
+    error (:func:`level_errors`) is at most LEVEL_SHARE x the tolerance, the loop one level
+    coarser; where none is, the finest (and the why says the tolerance is below what it holds)."""
+    from geo.scene import LEVELS
+    errs = level_errors(dimension)
+    for confirm in LEVELS[1:]:
+        if confirm in errs and errs[confirm] <= LEVEL_SHARE * tolerance:
+            return LEVELS[LEVELS.index(confirm) - 1], (
+                f"confirmed on the {confirm} level, whose error is up to {100 * errs[confirm]:.2g} % in the "
+                f"validation's {dimension}D scenes (at most {LEVEL_SHARE:g} x the tolerance {100 * tolerance:g} %)")
+    confirm = LEVELS[-1]
+    e = errs.get(confirm)
+    return LEVELS[-2], (f"confirmed on the {confirm} level, the finest"
+                        + ("" if e is None else f": its error, up to {100 * e:.2g} % in the validation's {dimension}D "
+                           f"scenes, is more than {LEVEL_SHARE:g} x the tolerance {100 * tolerance:g} %"))
+
+
 def _check_bound(plan: Plan, level: str):
     """(bound, level error) of ``--check`` on ``level``: the reduced model's expected error plus
     the level's own discretisation error, the largest max |gap_level - gap_ext| / max gap_ext
     over the validation's scenes of this dimension (validation/summary.json, Richardson
     extrapolation of three levels); (None, None) where the model states no error or the
     validation is missing."""
-    import json
     c = plan.reduced.choice
-    path = Path(__file__).resolve().parents[1] / "validation" / "summary.json"
-    if c.expected_error is None or not path.exists():
+    e = level_errors(plan.scene.dimension).get(level)
+    if c.expected_error is None or e is None:
         return None, None
-    errs = [r["level_errors"][level] / max(abs(g) for g in r["gap_ext"])
-            for r in json.loads(path.read_text())["results"]
-            if "gap_ext" in r and level in r.get("level_errors", {})
-            and r["scene"].endswith("-2d") == (plan.scene.dimension == 2)]
-    if not errs:
-        return None, None
-    return c.expected_error + max(errs), max(errs)
+    return c.expected_error + e, e
 
 
 #: the earlier solves of a level that the manifold mapping uses
@@ -835,8 +875,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "states (exit 1 beyond it); no correction")
     ap.add_argument("--out", required=True, help="output directory (new, empty, or an earlier output of ehd3d)")
     ap.add_argument("--target", metavar="FORMULA", help="target gap(x), x in [-1/kappa, 1/kappa] (default: the case's)")
-    ap.add_argument("--level", choices=LEVELS[:-1], help="the loop's mesh level (default: the scene's); the design "
-                                                        "is confirmed on the next finer one")
+    ap.add_argument("--level", choices=LEVELS[:-1], help="the loop's mesh level (default: the scene's; for a device "
+                                                        "file from the tolerance: device_level); the design is "
+                                                        "confirmed on the next finer one")
     ap.add_argument("--tolerance", type=float,
                     help="max |gap - target| / max target to meet, in [1e-5, 0.5] (default: 0.005 for a scene; "
                          "for a device 0.005 where W >= L or the slit, else 0.01)")

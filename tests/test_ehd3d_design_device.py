@@ -162,3 +162,22 @@ def test_the_loop_s_layers_keep_the_device_s_steepest_slope(tmp_path):
     for layer in (first, nxt):
         x_mm, d_mm, _ = _profile(plan, layer)
         assert float(np.abs(np.diff(d_mm) / np.diff(x_mm)).max()) <= limit * (1 + 1e-9)
+
+
+def test_a_device_design_s_levels_follow_from_its_tolerance():
+    """Without --level: the coarsest confirmation level whose error in the validation (its 2D or 3D
+    scenes, validation/summary.json read here) is at most half the tolerance, the loop one coarser."""
+    import json
+    summary = json.loads((ROOT / "validation" / "summary.json").read_text())
+
+    def worst(level, two_d):
+        return max(r["level_errors"][level] / max(abs(g) for g in r["gap_ext"]) for r in summary["results"]
+                   if r["scene"].endswith("-2d") == two_d)
+    slit = _plan(SLIT)  # the slit at 0.5 %: confirmed on the coarsest level within 0.25 %
+    confirm = next(lv for lv in ("medium", "fine") if worst(lv, True) <= 0.0025)
+    assert confirm == "medium"  # 0.044 % in the committed validation
+    assert (slit.loop_level, slit.confirm_level) == ("coarse", "medium") and "medium level" in slit.level_note
+    wide = _plan(WIDE)  # 3D at 1 %: fine (the medium level's error is above 0.5 %)
+    assert worst("medium", False) > 0.005 >= worst("fine", False)
+    assert (wide.loop_level, wide.confirm_level) == ("medium", "fine")
+    assert _plan(WIDE, level="coarse").level_note is None  # --level given: taken as given
