@@ -187,6 +187,24 @@ def _post_checks(dev, x, thickness_m, height_m, pressure_Pa=None):
     return out
 
 
+#: the post-solve checks whose warning means the device lies beyond the layer map's references in a
+#: group the map does not span (its expected error is then extrapolated in it)
+BEYOND_MAP = ("aspect", "load")
+
+
+def _beyond_map(layer_model, checks) -> dict:
+    """The layer model's record, with ``extrapolated`` set and ``extrapolated_in`` naming the groups
+    (:data:`BEYOND_MAP`) in which the device lies beyond the layer map's references."""
+    rec = dict(layer_model or {})
+    beyond = [c.name for c in checks if c.name in BEYOND_MAP and c.severity != "ok"]
+    if beyond:
+        rec["extrapolated"] = True
+        rec["extrapolated_in"] = beyond
+        rec["reason"] = (rec.get("reason", "") + f"; beyond the layer map's references in {', '.join(beyond)} "
+                         "(see the checks): the expected error is extrapolated there")
+    return rec
+
+
 def _check(name, value, where_m, what, change):
     warn, err = POST_CHECKS[name]
     sev = "error" if value > err else ("warning" if value > warn else "ok")
@@ -651,7 +669,7 @@ def design(dev: Device, *, accept=(), tol=None, layer_model="auto", n_points=Non
     checks = [Check(c.name, c.value, c.limit, c.severity, c.message, accepted=c.severity == "error", where_mm=c.where_mm)
               if c.severity == "error" else c for c in checks]
     return DeviceResult(kind="design", device=dev, x_m=x_m, thickness_m=thickness, height_m=height, target_m=target,
-                        outlet_pressure_Pa=p0, inlet_pressure_Pa=p_in, layer_model=dict(des.layer_model),
+                        outlet_pressure_Pa=p0, inlet_pressure_Pa=p_in, layer_model=_beyond_map(des.layer_model, checks),
                         checks=tuple(checks), misses=misses, solve_time_s=time.perf_counter() - t0, notes=design_notes + notes,
                         bounded=bounded)
 
@@ -713,7 +731,7 @@ def predict(dev: Device, layer_csv=None, *, accept=(), layer_model="auto") -> De
         raise DeviceCheckError("; ".join(f"{dev.source}: {c.message}" for c in errors))
     return DeviceResult(kind="predict", device=dev, x_m=x_m, thickness_m=thickness, height_m=height, target_m=target,
                         outlet_pressure_Pa=dev.p0, inlet_pressure_Pa=(r.pressure_drop + r.p0_bar) * P,
-                        layer_model=dict(r.layer_model), checks=tuple(checks),
+                        layer_model=_beyond_map(r.layer_model, checks), checks=tuple(checks),
                         misses=tuple(_misses(x_m, height, target, 0.01)) if target is not None else (),
                         solve_time_s=time.perf_counter() - t0)
 

@@ -29,3 +29,7 @@ def test_the_load_level_is_the_design_s_own_and_warns_above_its_limit(name, E, n
     if severity == "warning":
         assert "load level" in load[0].message and "beyond the layer map's references" in load[0].message
         assert load[0].message in dd.design(dev, layer_model="winkler").record()["warnings"]
+        assert res.layer_model["extrapolated"] is True and "load" in res.layer_model["extrapolated_in"]
+        assert "beyond the layer map's references in" in res.layer_model["reason"]
+    else:
+        assert "extrapolated_in" not in res.layer_model
