@@ -720,11 +720,14 @@ def device_level(dimension: int, tolerance: float):
             return LEVELS[LEVELS.index(confirm) - 1], (
                 f"confirmed on the {confirm} level, whose error is up to {100 * errs[confirm]:.2g} % in the "
                 f"validation's {dimension}D scenes (at most {LEVEL_SHARE:g} x the tolerance {100 * tolerance:g} %)")
-    confirm = LEVELS[-1]
-    e = errs.get(confirm)
-    return LEVELS[-2], (f"confirmed on the {confirm} level, the finest"
-                        + ("" if e is None else f": its error, up to {100 * e:.2g} % in the validation's {dimension}D "
-                           f"scenes, is more than {LEVEL_SHARE:g} x the tolerance {100 * tolerance:g} %"))
+    known = [lv for lv in LEVELS[1:] if lv in errs]
+    if not known:  # no validation to go by: the device scenes' own level
+        return DEVICE_LEVEL, f"confirmed on the level after {DEVICE_LEVEL} (no validation/summary.json to choose by)"
+    confirm = known[-1]  # the finest the validation measured (a finer one is beyond its reach and its memory)
+    return LEVELS[LEVELS.index(confirm) - 1], (
+        f"confirmed on the {confirm} level, the finest the validation measured: its error, up to "
+        f"{100 * errs[confirm]:.2g} % in the validation's {dimension}D scenes, is more than {LEVEL_SHARE:g} x the "
+        f"tolerance {100 * tolerance:g} %")
 
 
 def _check_bound(plan: Plan, level: str):

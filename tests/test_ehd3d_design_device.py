@@ -181,3 +181,7 @@ def test_a_device_design_s_levels_follow_from_its_tolerance():
     assert worst("medium", False) > 0.005 >= worst("fine", False)
     assert (wide.loop_level, wide.confirm_level) == ("medium", "fine")
     assert _plan(WIDE, level="coarse").level_note is None  # --level given: taken as given
+    # 0.5 %: no level within 0.25 % in 3D (fine 0.32 %): the finest the validation measured, said so
+    assert worst("fine", False) > 0.0025
+    tight = _plan(WIDE, tolerance=0.005)
+    assert (tight.loop_level, tight.confirm_level) == ("medium", "fine") and "more than" in tight.level_note
