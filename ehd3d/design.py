@@ -43,6 +43,7 @@ in mm, geo.cad), and iterations/ (each solve's scene, layer and run.json).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import time
@@ -206,19 +207,15 @@ DEVICE_LEVEL = "medium"
 def device_tables(device_path) -> dict:
     """The scene of a device file's design, from the device's own proportions: [case] device (its
     absolute path: the iterations' scenes sit elsewhere), the 2D slit or the 3D half channel
-    (symmetry), the coarse level's counts of ehd_reduced.device_design.CHECK_CELLS (each level
-    doubles them; the layer's and the fluid's x grading, the end boundary layers, as the paper's
-    scenes), the cell next to the side wall SIDE_WALL_CELL_H x H (z_grading), the loop at
-    :data:`DEVICE_LEVEL`."""
+    (symmetry), the mesh of ehd_reduced.device_design.device_mesh (the coarse counts, each level
+    doubling them; the side-wall cell from H; the x grading and the end boundary layers as the
+    paper's scenes), the scene's level :data:`DEVICE_LEVEL`."""
     from ehd_reduced import device as dv
-    from ehd_reduced.device_design import CHECK_CELLS, SIDE_WALL_CELL_H
+    from ehd_reduced.device_design import device_mesh
     path = Path(device_path).resolve()
     dev = dv.load(path)
     geometry = dict(dimension=2) if dev.slit else dict(dimension=3, symmetry=True)
-    mesh = dict(level=DEVICE_LEVEL, coarse={k: v for k, v in CHECK_CELLS.items() if not (dev.slit and k == "nz")})
-    if not dev.slit:
-        mesh["z_grading"] = float(min(1e6, max(4.0, dev.W / (SIDE_WALL_CELL_H * dev.H) + 1.0)))
-    return dict(case=dict(device=str(path)), geometry=geometry, mesh=mesh)
+    return dict(case=dict(device=str(path)), geometry=geometry, mesh=dict(level=DEVICE_LEVEL, **device_mesh(dev)))
 
 
 def device_tolerance(scene) -> float:
@@ -687,22 +684,17 @@ def design(scene_path, out_dir, *, target=None, level=None, tolerance=None,
         return record
 
 
+@functools.lru_cache(maxsize=2)
 def level_errors(dimension: int) -> dict:
     """Per mesh level, the largest max |gap_level - gap_ext| / max gap_ext of the validation's
-    scenes of this dimension (validation/summary.json: the Richardson extrapolation of three
-    levels); {} without the validation."""
-    import json
+    scenes of this dimension (ehd_reduced.layer_models.level_errors of validation/summary.json);
+    {} without the validation."""
+    from ehd_reduced import layer_models as lm
     path = Path(__file__).resolve().parents[1] / "validation" / "summary.json"
     if not path.exists():
         return {}
-    out = {}
-    for r in json.loads(path.read_text())["results"]:
-        if "gap_ext" not in r or r["scene"].endswith("-2d") != (dimension == 2):
-            continue
-        scale = max(abs(g) for g in r["gap_ext"])
-        for lv, e in r.get("level_errors", {}).items():
-            out[lv] = max(out.get(lv, 0.0), e / scale)
-    return out
+    errs = lm.level_errors(path).get("slit" if dimension == 2 else "finite", {})
+    return {lv: e for lv, (e, _, _) in errs.items()}
 
 
 #: the confirmation level's discretisation error a device design accepts, as a fraction of its tolerance

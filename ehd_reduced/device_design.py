@@ -628,8 +628,7 @@ def design(dev: Device, *, accept=(), tol=None, layer_model="auto", n_points=Non
             des = front.inverse_b(dev.target_gap, dev.slip_input, **kw, tol=DESIGN_TOL)
         except InfeasibleTargetError as first:
             des = front.inverse_b(dev.target_gap, dev.slip_input, **kw)
-            miss = float(np.abs(np.asarray(des.gap) - np.asarray(des.gap_target)).max()
-                         / np.abs(np.asarray(des.gap_target)).max())
+            miss = des.target_error / float(np.abs(des.gap_target).max())
             design_notes = (f"the reduced design meets the target to {100 * miss:.2g} % of the max target, not "
                             f"{100 * DESIGN_TOL:g} % ({first}); the height's expected error adds this miss to the "
                             f"model's",)
@@ -779,6 +778,21 @@ CHECK_CELLS = dict(nx=40, ny_fluid=1, ny_solid=1, nz=6)
 SIDE_WALL_CELL_H = 5.0
 
 
+def device_mesh(dev: Device) -> dict:
+    """The 3D reference's mesh from a device's proportions: ``coarse``, the coarse level's counts
+    (CHECK_CELLS; no nz in the slit), and in 3D ``z_grading``, so that the cell next to the fluid's
+    side wall is SIDE_WALL_CELL_H x H (the 3D check's scene and ``ehd3d design DEVICE.toml``)."""
+    mesh = dict(coarse={k: v for k, v in CHECK_CELLS.items() if not (dev.slit and k == "nz")})
+    if not dev.slit:
+        mesh["z_grading"] = float(min(1e6, max(4.0, dev.W / (SIDE_WALL_CELL_H * dev.H) + 1.0)))
+    return mesh
+
+
+def layer_csv_text(x_m, thickness_m) -> str:
+    """layer.csv: x_mm (from the inlet), thickness_mm, 9 significant digits (:func:`read_layer_csv`)."""
+    return "x_mm,thickness_mm\n" + "".join(f"{1e3 * a:.9g},{1e3 * b:.9g}\n" for a, b in zip(x_m, thickness_m))
+
+
 def check_scene(res: DeviceResult, device_path: str) -> str:
     """The scene file of the 3D check of a result (``ehd3d run``): the device, the layer of
     layer-profile.csv (x_mm from -L to L, delta_mm) at the result's outlet pressure, a coarse mesh
@@ -793,11 +807,12 @@ def check_scene(res: DeviceResult, device_path: str) -> str:
     else:
         lines += ["dimension = 3", "symmetry = true"]
     lines += ["", "[mesh]", 'level = "coarse"']
-    if not dev.slit:
-        zg = min(1e6, max(4.0, dev.W / (SIDE_WALL_CELL_H * dev.H) + 1.0))
+    mesh = device_mesh(dev)
+    if "z_grading" in mesh:
+        zg = mesh["z_grading"]
         lines.append(f"z_grading = {zg:.6g}  # the cell next to the side wall: W / (z_grading - 1) = "
                      f"{1e3 * dev.W / (zg - 1):.3g} mm")
-    lines += ["", "[mesh.coarse]"] + [f"{k} = {v}" for k, v in CHECK_CELLS.items() if not (dev.slit and k == "nz")]
+    lines += ["", "[mesh.coarse]"] + [f"{k} = {v}" for k, v in mesh["coarse"].items()]
     lines += ["", "[layer]", 'profile = "layer-profile.csv"', f"p0_Pa = {res.outlet_pressure_Pa!r}", ""]
     return "\n".join(lines)
 
@@ -810,8 +825,7 @@ def write(res: DeviceResult, out, tool="ehd_reduced design") -> Path:
     from ._io import OutputDir, save_figure, write_json, write_text
     with OutputDir(out, tool=tool) as od:
         write_json(od.tmp / "design.json", res.record())
-        lines = ["x_mm,thickness_mm"] + [f"{1e3 * a:.9g},{1e3 * b:.9g}" for a, b in zip(res.x_m, res.thickness_m)]
-        write_text(od.tmp / "layer.csv", "\n".join(lines) + "\n")
+        write_text(od.tmp / "layer.csv", layer_csv_text(res.x_m, res.thickness_m))
         L = res.device.L
         prof = ["x_mm,delta_mm"] + [f"{1e3 * (a - L):.12g},{1e3 * b:.12g}" for a, b in zip(res.x_m, res.thickness_m)]
         prof[1] = f"{-1e3 * L:.12g},{1e3 * res.thickness_m[0]:.12g}"

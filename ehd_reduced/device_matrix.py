@@ -105,8 +105,7 @@ def run_row(row, repeats: int = 3) -> dict:
     lm = res.layer_model
     with tempfile.TemporaryDirectory() as tmp:
         p = Path(tmp) / "layer.csv"
-        p.write_text("x_mm,thickness_mm\n" + "".join(f"{1e3 * a:.12g},{1e3 * b:.12g}\n"
-                                                      for a, b in zip(res.x_m, res.thickness_m)))
+        p.write_text(device_design.layer_csv_text(res.x_m, res.thickness_m))  # the design's own layer.csv
         given = device.loads(text, source=f"<{_name(row)}>", overrides={
             "outlet.pressure": f"{res.outlet_pressure_Pa!r} Pa"}, accept=dev.accepted)
         back = device_design.predict(given, p)
@@ -160,16 +159,16 @@ def main(argv=None) -> int:
         print(f"\n{len(designed)} of {len(results)} designed; design time median {statistics.median(ts):.3f} s, "
               f"max {ts[-1]:.3f} s")
     if args.csv:
+        import io
+
         from ._io import write_text
-        lines = [",".join(COLUMNS)]
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(COLUMNS)
         for r in results:
-            vals = []
-            for c in COLUMNS:
-                v = r.get(c, "")
-                v = "" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))
-                vals.append('"' + v.replace('"', "'") + '"' if ("," in v or '"' in v) else v)
-            lines.append(",".join(vals))
-        write_text(args.csv, "\n".join(lines) + "\n")
+            w.writerow(["" if r.get(c) is None else (f"{r[c]:.6g}" if isinstance(r[c], float) else r[c])
+                        for c in COLUMNS])
+        write_text(args.csv, buf.getvalue())
     return 0
 
 

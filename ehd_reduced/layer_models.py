@@ -433,25 +433,32 @@ def _costs(points):
     return out
 
 
-def _read_reference_error(summary_path):
-    """The map's references' own discretisation error, per class ("slit": the 2D references at the
-    fine level; "finite": the 3D ones at the medium level), from the validation's Richardson
-    extrapolation (ehd3d validate's summary.json): the largest max |gap_level - gap_ext| / max
-    gap_ext over its scenes of that class at that level."""
+def level_errors(summary_path) -> dict:
+    """The 3D/2D reference's own discretisation error per class and level, from the validation's
+    Richardson extrapolation (ehd3d validate's summary.json): {"slit" (its 2D scenes) or "finite"
+    (its 3D scenes): {level: (error, scene, scenes)}}, error the largest max |gap_level - gap_ext|
+    / max gap_ext over that class's scenes at that level, scene where it is, scenes how many."""
     summary = json.loads(Path(summary_path).read_text())
-    out = {"slit": [], "finite": []}
+    vals = {}
     for r in summary["results"]:
         if "gap_ext" not in r or "level_errors" not in r:
             continue
-        cls, level = ("slit", "fine") if r["scene"].endswith("-2d") else ("finite", "medium")
-        e = r["level_errors"].get(level)
-        if e is not None:
-            out[cls].append((e / max(abs(g) for g in r["gap_ext"]), r["scene"]))
+        cls = "slit" if r["scene"].endswith("-2d") else "finite"
+        scale = max(abs(g) for g in r["gap_ext"])
+        for level, e in r["level_errors"].items():
+            vals.setdefault(cls, {}).setdefault(level, []).append((e / scale, r["scene"]))
+    return {cls: {lv: (*max(v), len(v)) for lv, v in levels.items()} for cls, levels in vals.items()}
+
+
+def _read_reference_error(summary_path):
+    """The map's references' own discretisation error, per class ("slit": the 2D references at the
+    fine level; "finite": the 3D ones at the medium level): :func:`level_errors` at those levels."""
+    errs = level_errors(summary_path)
     res = {}
-    for cls, vals in out.items():
-        if vals:
-            e, scene = max(vals)
-            res[cls] = dict(error=e, scene=scene, level="fine" if cls == "slit" else "medium", scenes=len(vals))
+    for cls, level in (("slit", "fine"), ("finite", "medium")):
+        if level in errs.get(cls, {}):
+            e, scene, n = errs[cls][level]
+            res[cls] = dict(error=e, scene=scene, level=level, scenes=n)
     return res
 
 
